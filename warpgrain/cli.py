@@ -75,15 +75,404 @@ def describe(poly: Path = typer.Argument(..., help="Polygon CSV: one x,y vertex 
 
 # =============================================================================== clone / library
 # (granular cloning commands go here)
+@app.command("clone")
+def clone_cmd(
+    R: float = typer.Option(..., "--R", help="Target roundness in [0, 1]."),
+    C: float = typer.Option(..., "--C", help="Target convexity in [0, 1]."),
+    A: float = typer.Option(..., "--A", help="Target aspect ratio in (0, 1]."),
+    seed: int = typer.Option(0, "--seed", help="Random seed; the same seed gives the same grain."),
+    out: Path = typer.Option(..., "--out", help="Output polygon CSV (x,y per line, counter-clockwise)."),
+    area: float = typer.Option(6.0, "--area", help="Area of the written grain, m^2."),
+    max_generations: int = typer.Option(500, "--max-generations", help="Generation cap of the GA."),
+) -> None:
+    """Grow a grain with roundness R, convexity C and aspect ratio A (the paper's GA); write it and
+    print the achieved descriptors, cost, generations and "converged" as JSON. A target the GA
+    cannot reach still writes the best grain found, with "converged": false."""
+    from warpgrain.clone import CloneParams, clone
+    from warpgrain.shape import write_polygon_csv
+
+    params = CloneParams(grain_area=area, max_generations=max_generations)
+    grain, report = clone((R, C, A), seed=seed, params=params)
+    if out.parent and not out.parent.exists():
+        raise UserError(f"output folder does not exist: {out.parent}")
+    write_polygon_csv(str(out), grain.vertices)
+    print_json({**report.to_dict(), "area": grain.area, "out": str(out)})
+
+
+@library_app.command("build")
+def library_build(
+    out: Path = typer.Option(..., "--out", help="Library file (SQLite), created or resumed."),
+    realisations: int = typer.Option(10, "--realisations", help="Grains per grid point (grid library)."),
+    training: int = typer.Option(0, "--training", help="Build a VAE training set of N converged grains "
+                                 "with uniformly sampled (R, C, A) targets instead of the grid."),
+    workers: int = typer.Option(0, "--workers", help="Worker processes; 0 = one per core."),
+    seed: int = typer.Option(-1, "--seed", help="Base seed (default 0 for the grid, 1 for training)."),
+    attempts: int = typer.Option(1, "--attempts", help="GA runs (different seeds) per task before it fails."),
+    probe: int = typer.Option(3, "--probe", help="Grid: a point whose first PROBE realisations all fail "
+                              "is a hole; its other realisations are skipped (0 = never skip)."),
+    max_generations: int = typer.Option(500, "--max-generations", help="Generation cap of the GA."),
+    points: str = typer.Option("", "--points", help="Grid: only these point indices, e.g. '0-35,40'."),
+    quiet: bool = typer.Option(False, "--quiet", help="No per-grain progress lines on stderr."),
+) -> None:
+    """Build the (R, C, A)-grid shape library (or, with --training N, a VAE training set).
+
+    Resumable: rerun the same command after an interruption and it continues where it stopped; each
+    finished grain is committed on its own. Prints the library summary as JSON at the end."""
+    import time as _time
+
+    from warpgrain.clone import CloneParams
+    from warpgrain.clone.library import build_grid_library, build_training_library
+
+    params = CloneParams(max_generations=max_generations)
+    t0 = _time.perf_counter()
+    count = [0]
+
+    def progress(row: dict) -> None:
+        count[0] += 1
+        if not quiet:
+            tgt = f"({row['R_target']:.3f},{row['C_target']:.3f},{row['A_target']:.3f})"
+            typer.echo(
+                f"[{_time.perf_counter() - t0:8.1f}s] #{count[0]} point {row['point']} r{row['realisation']} "
+                f"{tgt} {row['status']} cost={row['cost']:.2e} gen={row['generations']} "
+                f"{row['wall_s']:.1f}s",
+                err=True,
+            )
+
+    n_workers = None if workers <= 0 else workers
+    if training > 0:
+        summary = build_training_library(out, n=training, workers=n_workers, seed=1 if seed < 0 else seed,
+                                         attempts=attempts, params=params, progress=progress)
+    else:
+        summary = build_grid_library(out, realisations=realisations, workers=n_workers,
+                                     seed=0 if seed < 0 else seed, attempts=attempts, probe=probe,
+                                     params=params, points=_parse_points(points), progress=progress)
+    summary["wall_s_this_run"] = _time.perf_counter() - t0
+    print_json(summary)
+
+
+def _parse_points(spec: str) -> list[int] | None:
+    """'0-35,40' -> [0, ..., 35, 40]; '' -> None (all)."""
+    if not spec.strip():
+        return None
+    out: list[int] = []
+    try:
+        for part in spec.split(","):
+            lo, _, hi = part.strip().partition("-")
+            out.extend(range(int(lo), int(hi) + 1) if hi else [int(lo)])
+    except ValueError:
+        raise UserError(f"--points takes indices and ranges like '0-35,40', got {spec!r}") from None
+    return out
+
+
+@library_app.command("info")
+def library_info(path: Path = typer.Argument(..., help="Library file.")) -> None:
+    """Summarise a library: counts, holes, convergence rate, descriptor errors (JSON)."""
+    from warpgrain.clone.library import library_summary
+
+    require_file(path, "library")
+    print_json(library_summary(path))
+
+
+@plot_app.command("gallery")
+def plot_gallery_cmd(
+    library: Path = typer.Argument(..., help="Grid library file (warpgrain library build)."),
+    out: Path = typer.Option(..., "--out", help="Output PNG."),
+    realisation: int = typer.Option(-1, "--realisation", help="Which realisation to draw (-1: the "
+                                    "lowest-numbered converged one at each point)."),
+) -> None:
+    """The paper's Fig. 3: one grain per (R, C, A) grid point, a panel per convexity, A as rows and R
+    as columns; empty boxes where the GA failed."""
+    from warpgrain.clone.library import load_library
+    from warpgrain.plots import plot_gallery
+
+    require_file(library, "library")
+    records = load_library(library)
+    if realisation >= 0:
+        records = [r for r in records if r.realisation == realisation]
+    typer.echo(str(plot_gallery(records, out)))
+
 
 # =============================================================================== sim: pluviate
 # (pluviation commands go here)
+def _parse_box(box: str | None) -> tuple[float, float] | None:
+    if box is None:
+        return None
+    from warpgrain.measure.inputs import parse_floats
+
+    w, h = parse_floats(box, 2, "--box")
+    if not (w > 0 and h > 0):
+        raise UserError(f"--box W,H must be positive lengths in m, got {box!r}")
+    return w, h
+
+
+@app.command()
+def pluviate(
+    shape: list[Path] = typer.Option(
+        [], "--shape", help="Polygon CSV of a grain shape; repeat for several shapes."
+    ),
+    library: Path | None = typer.Option(None, "--library", help="Shape library (instead of --shape)."),
+    rca: str | None = typer.Option(None, "--rca", help="Library grid point R,C,A, e.g. 0.7,1.0,0.7."),
+    area: float = typer.Option(
+        6.0,
+        "--area",
+        help="Scale each shape to this area, m^2 (the paper's RCA grains: 6). "
+        "0 keeps the file's own size (VAE grains are sized by their image).",
+    ),
+    n: int = typer.Option(900, "--n", help="Number of grains."),
+    preset: str = typer.Option(
+        "paper", "--preset", help="Material and solver preset: paper (Table 3) or fast."
+    ),
+    seed: int = typer.Option(0, "--seed", help="Seed of the gas state; repeat i uses seed + i."),
+    repeats: int = typer.Option(1, "--repeats", help="Independent pours to average (the paper: 5)."),
+    workers: int = typer.Option(0, "--workers", help="Processes for repeats; 0 = one per core."),
+    device: str = typer.Option("cpu", "--device", help="Warp device: cpu or cuda."),
+    record: bool = typer.Option(True, "--record/--no-record", help="Write DIR/packing.rrd (rerun)."),
+    box: str | None = typer.Option(
+        None, "--box", help="Box W,H in m (default 108,402; the paper's VAE runs: 64,402)."
+    ),
+    t_max: float = typer.Option(
+        60.0, "--t-max", help="Stop after this much simulated time, s, if not at rest."
+    ),
+    rve_diameter: float = typer.Option(50.0, "--rve-diameter", help="RVE circle diameter, m."),
+    progress: bool = typer.Option(True, "--progress/--no-progress", help="Progress bar on stderr."),
+    out: Path = typer.Option(..., "--out", help="Output folder (result.json, packing.rrd)."),
+) -> None:
+    """Pour grains into the box, let them settle, and measure phi and Z (DIR/result.json)."""
+    from warpgrain.measure.inputs import load_shapes
+    from warpgrain.measure.run import run_repeats, write_json_atomic
+
+    if n < 1:
+        raise UserError(f"--n must be at least 1 grain, got {n}")
+    if repeats < 1:
+        raise UserError(f"--repeats must be at least 1, got {repeats}")
+    box_wh = _parse_box(box)
+    from warpgrain.sim import Box, get_preset
+
+    get_preset(preset)  # unknown preset: a clear error before any work
+    shapes = load_shapes(shape, library, rca, area)
+    out.mkdir(parents=True, exist_ok=True)
+    record_path = out / "packing.rrd" if record else None
+    result = run_repeats(
+        shapes, n, preset, seed, repeats, device, Box(*box_wh) if box_wh else None, record_path, progress,
+        workers=workers or None, t_max=t_max, rve_diameter=rve_diameter,
+    )
+    result["shapes"] = [str(p) for p in shape] if shape else {"library": str(library), "rca": rca}
+    result["area"] = area if area else None
+    write_json_atomic(out / "result.json", result)
+    print_json(result)
+
 
 # =============================================================================== studies
 # (validation studies go here)
+def _default_study_shape() -> list[Path]:
+    p = Path(__file__).resolve().parents[1] / "data" / "examples" / "bean.csv"
+    if not p.is_file():
+        raise UserError("give --shape G.csv (the default example data/examples/bean.csv is not here)")
+    return [p]
+
+
+@study_app.command("rve")
+def study_rve_cmd(
+    shape: list[Path] = typer.Option(
+        [], "--shape", help="Grain shape CSV(s); default data/examples/bean.csv."
+    ),
+    area: float = typer.Option(
+        6.0, "--area", help="Scale shapes to this area, m^2 (0: keep the file's size)."
+    ),
+    runs: int = typer.Option(10, "--runs", help="Independent pours (the paper's Fig. 9: 10)."),
+    n: int = typer.Option(900, "--n", help="Grains per pour."),
+    preset: str = typer.Option("paper", "--preset", help="paper or fast."),
+    seed: int = typer.Option(0, "--seed", help="Seed of pour 0; pour k uses seed + k."),
+    d_max: float = typer.Option(80.0, "--d-max", help="Largest RVE diameter, m (1 m steps)."),
+    box: str | None = typer.Option(None, "--box", help="Box W,H in m (default 108,402)."),
+    t_max: float = typer.Option(60.0, "--t-max", help="Simulated seconds at most per pour."),
+    device: str = typer.Option("cpu", "--device", help="Warp device."),
+    progress: bool = typer.Option(True, "--progress/--no-progress", help="Progress bar on stderr."),
+    out: Path = typer.Option(Path("data/studies/rve"), "--out", help="Output folder (resumable)."),
+) -> None:
+    """Fig. 9: fluctuation of Z against RVE diameter over several pours (rve.csv, rve.png)."""
+    from warpgrain.measure.inputs import load_shapes
+    from warpgrain.measure.studies import study_rve
+    from warpgrain.sim import get_preset
+
+    get_preset(preset)
+    files = list(shape) or _default_study_shape()
+    shapes = load_shapes(files, area=area)
+    summary = study_rve(
+        shapes, out, runs=runs, n=n, preset=preset, seed=seed, d_max=d_max, box=_parse_box(box), t_max=t_max,
+        device=device, progress=progress, shape_label=", ".join(p.name for p in files),
+        log=lambda s: typer.echo(s, err=True),
+    )
+    print_json(summary)
+
+
+@study_app.command("ellipses")
+def study_ellipses_cmd(
+    aspects: str = typer.Option(
+        "1.0,0.9,0.8,0.7,0.6,0.5,0.4,0.3", "--a", help="Aspect ratios, comma-separated."
+    ),
+    repeats: int = typer.Option(5, "--repeats", help="Pours per aspect ratio."),
+    n: int = typer.Option(900, "--n", help="Grains per pour."),
+    preset: str = typer.Option("paper", "--preset", help="paper or fast (friction is set to 0)."),
+    seed: int = typer.Option(0, "--seed", help="Seed of repeat 0; repeat i uses seed + i."),
+    box: str | None = typer.Option(None, "--box", help="Box W,H in m (default 108,402)."),
+    rve_diameter: float = typer.Option(50.0, "--rve-diameter", help="RVE circle diameter, m."),
+    t_max: float = typer.Option(60.0, "--t-max", help="Simulated seconds at most per pour."),
+    device: str = typer.Option("cpu", "--device", help="Warp device."),
+    progress: bool = typer.Option(True, "--progress/--no-progress", help="Progress bar on stderr."),
+    out: Path = typer.Option(Path("data/studies/ellipses"), "--out", help="Output folder (resumable)."),
+) -> None:
+    """Fig. 8: phi of frictionless ellipses against aspect ratio (ellipses.csv, ellipses.png)."""
+    from warpgrain.measure.inputs import parse_floats
+    from warpgrain.measure.studies import study_ellipses
+    from warpgrain.sim import get_preset
+
+    get_preset(preset)
+    parts = [p for p in aspects.split(",") if p.strip()]
+    values = parse_floats(aspects, len(parts), "--a")
+    summary = study_ellipses(
+        out, aspects=values, repeats=repeats, n=n, preset=preset, seed=seed, box=_parse_box(box),
+        rve_diameter=rve_diameter, t_max=t_max, device=device, progress=progress,
+        log=lambda s: typer.echo(s, err=True),
+    )
+    print_json(summary)
+
 
 # =============================================================================== vae
 # (vae commands go here)
+def _vae_weights_option() -> object:
+    return typer.Option(None, "--weights", help="VAE bundle (default: the shipped data/vae/vae.pt).")
+
+
+def _load_vae(weights: Path | None):  # -> warpgrain.vae.latent.ShapeVAE (torch-free import here)
+    from warpgrain.vae.latent import DEFAULT_WEIGHTS, load_pretrained
+
+    return load_pretrained(weights or DEFAULT_WEIGHTS)
+
+
+@vae_app.command("train")
+def vae_train(
+    out: Path = typer.Option(Path("scratch/vae_run"), "--out",
+                             help="Run directory (checkpoints, loss.png, vae.pt)."),
+    data: list[str] = typer.Option(
+        ["synthetic:10000"], "--data",
+        help="Training source, repeatable: synthetic:N[:SEED], a library .sqlite, a dir of polygon CSVs, "
+             "a polygon .csv or an images .npz.",
+    ),
+    width: float = typer.Option(0.5, help="Width multiplier (1.0 = the paper's 19.6M-parameter network)."),
+    epochs: int = typer.Option(30, help="Epochs (rerun with more to continue a finished run)."),
+    batch_size: int = typer.Option(64, "--batch-size", help="Images per step."),
+    lr: float = typer.Option(1e-3, help="Adam learning rate (cosine decay to 5%)."),
+    beta: float = typer.Option(1.0, help="Weight of the KL term (1 = the paper's loss)."),
+    held_out: float = typer.Option(0.1, "--held-out", help="Fraction of images held out for evaluation."),
+    seed: int = typer.Option(0, help="Seed of weights, split, batch order and noise."),
+    flip: bool = typer.Option(True, "--flip/--no-flip", help="Random left-right / up-down flips."),
+    threads: int = typer.Option(0, help="torch threads (0 = all cores)."),
+    export: Path = typer.Option(None, "--export",
+                                help="Also copy the finished bundle here (e.g. data/vae/vae.pt)."),
+    progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
+) -> None:
+    """Train the shape VAE (resumable: rerun the same command after a kill); print a JSON summary."""
+    from warpgrain.vae.train import TrainConfig, train
+
+    config = TrainConfig(sources=list(data), width=width, epochs=epochs, batch_size=batch_size, lr=lr,
+                         beta=beta, held_out=held_out, seed=seed, flip_augment=flip,
+                         threads=threads or None, progress=progress)
+    print_json(train(config, out, export=export))
+
+
+@vae_app.command("eval")
+def vae_eval(
+    weights: Path = _vae_weights_option(),
+    data: list[str] = typer.Option(["synthetic:1000:12345"], "--data",
+                                   help="Images to reconstruct (sources as train)."),
+) -> None:
+    """Reconstruction IoU on a data set, valid decodes of its codes and of the 121-point S grid (JSON)."""
+    import numpy as np
+
+    from warpgrain.vae.data import load_images
+    from warpgrain.vae.latent import reconstruction_iou, s_grid_points
+
+    vae = _load_vae(weights)
+    images, desc = load_images(list(data))
+    iou = reconstruction_iou(vae.model, images.astype(np.float32))
+    recon = vae.decode_many(vae.encode_images(images.astype(np.float32)))
+    grid = vae.decode_many(s_grid_points(latent_dim=vae.latent_dim))
+    print_json({"data": desc, "iou_mean": float(iou.mean()), "iou_p05": float(np.quantile(iou, 0.05)),
+                "reconstructions_valid": f"{sum(d.valid for d in recon)}/{len(recon)}",
+                "s_grid_valid": sum(d.valid for d in grid), "s_grid_total": len(grid),
+                "s_grid_reasons": sorted({d.reason for d in grid if not d.valid})})
+
+
+@vae_app.command("decode")
+def vae_decode(
+    z3: float = typer.Option(None, "--z3", help="Point (0, -4, z3, z4, 0, ...) of the paper's plane S."),
+    z4: float = typer.Option(None, "--z4"),
+    z: str = typer.Option(None, "--z",
+                          help="Or a whole z_L: comma-separated values (missing ones are 0)."),
+    m_per_px: float = typer.Option(0.045, "--m-per-px",
+                                   help="Metres per pixel of the 64x64 image (paper: 0.045)."),
+    out: Path = typer.Option(None, "--out", help="Write the grain as a polygon CSV."),
+    weights: Path = _vae_weights_option(),
+) -> None:
+    """Decode a latent vector z_L to a grain; a broken decode exits 2 with the reason."""
+    import numpy as np
+
+    from warpgrain.shape.grain import write_polygon_csv
+    from warpgrain.vae.latent import subspace_point
+
+    vae = _load_vae(weights)
+    if z is not None:
+        try:
+            vals = [float(t) for t in z.split(",") if t.strip()]
+        except ValueError:
+            raise UserError(f"--z must be comma-separated numbers, got {z!r}") from None
+        if len(vals) > vae.latent_dim:
+            raise UserError(f"--z has {len(vals)} values, the latent space has {vae.latent_dim}")
+        zl = np.zeros(vae.latent_dim)
+        zl[: len(vals)] = vals
+    elif z3 is not None and z4 is not None:
+        zl = subspace_point(z3, z4, vae.latent_dim)
+    else:
+        raise UserError("give --z3 and --z4 (a point of S) or --z v1,v2,...")
+    grain = vae.decode(zl, m_per_px=m_per_px)
+    if out is not None:
+        write_polygon_csv(str(out), grain.vertices)
+    print_json({"z_L": [float(v) for v in zl], "area": grain.area, "n_vertices": len(grain.vertices),
+                "bounding_radius": grain.bounding_radius, "out": str(out) if out else None})
+
+
+@vae_app.command("encode")
+def vae_encode(
+    poly: Path = typer.Argument(..., help="Polygon CSV of the grain."),
+    weights: Path = _vae_weights_option(),
+) -> None:
+    """Print the whitened latent code z_L of a polygon as JSON."""
+    from warpgrain.shape import Grain, read_polygon_csv
+
+    vae = _load_vae(weights)
+    zl = vae.encode(Grain.from_polygon(read_polygon_csv(str(poly))))[0]
+    print_json({"z_L": [float(v) for v in zl]})
+
+
+@plot_app.command("latent-grid")
+def plot_latent_grid_cmd(
+    out: Path = typer.Option(Path("latent_grid.png"), "--out", help="PNG to write."),
+    weights: Path = _vae_weights_option(),
+    step: float = typer.Option(0.8, help="Grid step in S."),
+    bound: float = typer.Option(4.0, help="Grid half-width: z3, z4 in [-bound, bound]."),
+) -> None:
+    """The paper's Fig. 1c: grains decoded on the grid in S, broken decodes marked."""
+    from warpgrain.plots import plot_latent_grid
+    from warpgrain.vae.latent import s_grid, s_grid_points
+
+    vae = _load_vae(weights)
+    grid = s_grid(step, bound)
+    res = vae.decode_many(s_grid_points(step, bound, vae.latent_dim))
+    path = plot_latent_grid(grid, [d.grain.vertices if d.valid else None for d in res],
+                            [d.reason for d in res], out, images=[d.image for d in res])
+    typer.echo(str(path))
+    typer.echo(f"{sum(d.valid for d in res)}/{len(res)} grid points decode to a valid grain", err=True)
 
 # =============================================================================== sweeps
 # (sweep commands go here)

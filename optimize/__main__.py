@@ -1,0 +1,250 @@
+"""``python -m optimize``: find the grain shape in the VAE's plane S that packs best.
+
+Examples::
+
+    python -m optimize                                   # defaults: about 10 minutes on 2 CPU cores
+    python -m optimize --objective Z --budget 30 --out runs/z
+    python -m optimize --mode grid --n 1800 --preset paper --workers 16 --out data/optimize/grid_paper
+    python -m optimize --stand-in --budget 15            # analytic stand-in objective, seconds
+
+Bad input ends with one line ``error: ...`` on stderr and exit code 2 (no traceback).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+from typing import Any, NoReturn
+
+from warpgrain.errors import UserError
+
+DEFAULT_N = 150
+"""Grains per pluviation of the default run (the paper: 1800); sized so the default run takes
+about 10 minutes on a 2-core laptop CPU (scratch/notes_optimize.md has the measurement)."""
+DEFAULT_PRESET = "fast"
+"""Simulation preset of the default run (the paper's parameters: ``paper``)."""
+DEFAULT_BUDGET = 20
+"""Evaluations of the default search."""
+DEFAULT_WORKERS = 2
+"""Parallel evaluations of the default run (one per core of a 2-core laptop)."""
+PRESETS = ("paper", "fast")
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports bad options as a `UserError` (one line), not usage + exit."""
+
+    def error(self, message: str) -> NoReturn:
+        raise UserError(f"{message} (see python -m optimize --help)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(
+        prog="python -m optimize",
+        description="Surrogate-guided search (GP + log expected improvement) over the plane "
+        "S = {(0, -4, z3, z4, 0, ..., 0)} of the VAE latent space for the grain whose pluviated "
+        "packing has the largest phi or Z; or (--mode grid) the paper's 11 x 11 grid and Fig. 7.",
+    )
+    p.add_argument("--objective", default="phi", help="phi, Z or mix (w phi/0.9069 + (1-w) Z/4); default phi")
+    p.add_argument("--weight", type=float, default=0.5, help="w of --objective mix, in [0, 1] (default 0.5)")
+    p.add_argument(
+        "--budget", type=int, default=DEFAULT_BUDGET, help=f"evaluations (default {DEFAULT_BUDGET})"
+    )
+    p.add_argument("--mode", default="search", help="search (default) or grid (the 121-point grid, Fig. 7)")
+    p.add_argument("--out", default=None, help="output folder (default data/optimize/<mode>_<objective>)")
+    p.add_argument(
+        "--n", type=int, default=DEFAULT_N, help=f"grains per pluviation (default {DEFAULT_N}; paper 1800)"
+    )
+    p.add_argument(
+        "--preset",
+        default=DEFAULT_PRESET,
+        help=f"simulation preset: paper or fast (default {DEFAULT_PRESET})",
+    )
+    p.add_argument(
+        "--seed", type=int, default=0, help="seed of the search and of every pluviation (default 0)"
+    )
+    p.add_argument(
+        "--batch", type=int, default=None, help="proposals per GP step, run in parallel (default --workers)"
+    )
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=DEFAULT_WORKERS,
+        help=f"parallel evaluations (default {DEFAULT_WORKERS})",
+    )
+    p.add_argument(
+        "--bounds", default="-4,4,-4,4", help="z3_lo,z3_hi,z4_lo,z4_hi inside [-4, 4] (default -4,4,-4,4)"
+    )
+    p.add_argument(
+        "--scheduler", default=None, help="Dask scheduler address tcp://host:port (default: local processes)"
+    )
+    p.add_argument(
+        "--device", default="cpu", help="Warp device of the simulations: cpu or cuda (default cpu)"
+    )
+    p.add_argument(
+        "--weights",
+        "--vae",
+        dest="vae",
+        default=None,
+        help="VAE bundle (default: the shipped data/vae/vae.pt)",
+    )
+    p.add_argument(
+        "--store", default=None, help="results store shared between runs (default OUT/store.sqlite)"
+    )
+    p.add_argument(
+        "--stand-in",
+        action="store_true",
+        help="analytic stand-in objective instead of simulations (demo, tests)",
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--no-recording", action="store_true", help="skip the search's own .rrd (packings are still recorded)"
+    )
+    return p
+
+
+def _positive(name: str, value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise UserError(f"{name} must be an integer >= 1, got {value!r}")
+    return value
+
+
+def run(argv: list[str] | None = None) -> dict[str, Any]:
+    """Parse ``argv``, run the search or grid, print where everything is; returns result.json's dict."""
+    args = build_parser().parse_args(argv)
+    from optimize.objective import FunctionEvaluator, PackingEvaluator, check_objective
+    from optimize.space import parse_bounds
+
+    objective, weight = check_objective(args.objective, args.weight)
+    if args.mode not in ("search", "grid"):
+        raise UserError(f"unknown --mode {args.mode!r}; choose search or grid")
+    _positive("--budget", args.budget)
+    _positive("--n", args.n)
+    _positive("--workers", args.workers)
+    batch = _positive("--batch", args.batch) if args.batch is not None else args.workers
+    if args.preset not in PRESETS:
+        raise UserError(f"unknown --preset {args.preset!r}; choose one of {', '.join(PRESETS)}")
+    bounds = parse_bounds(args.bounds)
+    if args.vae is not None and not os.path.isfile(args.vae):
+        raise UserError(f"VAE bundle not found: {args.vae}")
+    out = args.out or os.path.join(
+        "data", "optimize", f"{args.mode}_{objective}" if args.mode == "search" else "grid"
+    )
+    if args.stand_in:
+        evaluator: Any = FunctionEvaluator()
+    else:
+        evaluator = PackingEvaluator(
+            n=args.n, preset=args.preset, seed=args.seed, device=args.device, vae_path=args.vae
+        )
+        _check_vae(args.vae)
+    store = None
+    if args.store:
+        from optimize.store import open_store
+
+        store = open_store(args.store)
+    progress = not args.no_progress
+    try:
+        if args.mode == "grid":
+            from optimize.grid import run_grid
+
+            result = run_grid(
+                evaluator,
+                out,
+                objective=objective,
+                weight=weight,
+                bounds=bounds,
+                store=store,
+                workers=args.workers,
+                scheduler=args.scheduler,
+                progress=progress,
+                record=not args.no_recording,
+            )
+        else:
+            from optimize.search import SearchConfig, run_search
+
+            cfg = SearchConfig(
+                objective=objective,
+                weight=weight,
+                budget=args.budget,
+                batch=batch,
+                seed=args.seed,
+                bounds=bounds,
+            )
+            result = run_search(
+                evaluator,
+                cfg,
+                out,
+                store=store,
+                workers=args.workers,
+                scheduler=args.scheduler,
+                progress=progress,
+                record=not args.no_recording,
+            )
+    finally:
+        if store is not None:
+            store.close()
+    _report(result, out)
+    return result
+
+
+def _check_vae(path: str | None) -> None:
+    """Fail before any work when the VAE weights cannot be loaded (the message says how to fix it)."""
+    from optimize.objective import _load_vae
+
+    _load_vae(path)
+
+
+def _fmt(v: Any) -> str:
+    return "n/a" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f"{v:.4g}"
+
+
+def _report(result: dict[str, Any], out: str) -> None:
+    paths = result["paths"]
+    best = result.get("best")
+    print(
+        f"{result['mode']}: {result['evaluations']} evaluations ({result['n_simulated']} run now, "
+        f"{result['n_cached']} from the store, {result['n_invalid']} invalid) in {result['wall_s']:.0f} s"
+    )
+    if best is None:
+        print("no valid evaluation: every point decoded to a broken grain or failed")
+    else:
+        z = best["z"]
+        print(
+            f"best {result['objective']} = {_fmt(best['value'])} at (z3, z4) = ({z[0]:.3f}, {z[1]:.3f})"
+            f"  [phi {_fmt(best.get('phi'))}, Z {_fmt(best.get('Z'))}]"
+        )
+    if result.get("surrogate_best"):
+        s = result["surrogate_best"]
+        print(f"surrogate's best guess: ({s['z'][0]:.3f}, {s['z'][1]:.3f}), predicted {_fmt(s['mean'])}")
+    if paths.get("best_grain_csv"):
+        print(f"best grain (polygon CSV):  {paths['best_grain_csv']}")
+    if best is not None and best.get("rrd"):
+        print(f"best packing recording:    {best['rrd']}")
+    if paths.get("packings"):
+        print(f"packing recordings:        {len(paths['packings'])} .rrd files in {paths['packings_dir']}")
+    if paths.get("recording"):
+        print(
+            f"{result['mode']} recording:          {paths['recording']}  (view: rerun {paths['recording']})"
+        )
+    if paths.get("figure"):
+        print(f"phi and Z maps (Fig. 7):   {paths['figure']}")
+    print(f"result:                    {os.path.join(out, 'result.json')}")
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Entry point: user errors end as one line on stderr and exit code 2, never a traceback."""
+    try:
+        run(argv)
+    except UserError as err:
+        print(f"error: {err}", file=sys.stderr)
+        sys.exit(2)
+    except KeyboardInterrupt:
+        print(
+            "interrupted; finished evaluations are stored, rerun the same command to resume", file=sys.stderr
+        )
+        sys.exit(130)
+
+
+if __name__ == "__main__":
+    main()

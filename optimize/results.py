@@ -1,0 +1,73 @@
+"""History entries, the best point, and the run's files (result.json, best_grain.csv), written atomically."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from typing import Any
+
+import numpy as np
+
+from optimize.objective import objective_value
+
+# Fields of a stored record that are too big for every history entry (the grain polygon).
+_BULKY = ("vertices",)
+
+
+def write_json(path: str, obj: Any) -> None:
+    """Write ``obj`` as JSON to ``path`` atomically (tmp file + os.replace)."""
+    tmp = f"{path}.tmp{os.getpid()}"
+    with open(tmp, "w") as f:
+        json.dump(obj, f, indent=1, default=_default, allow_nan=False)
+        f.write("\n")
+    os.replace(tmp, path)
+
+
+def _default(o: Any) -> Any:
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return str(o)
+
+
+def _clean(v: Any) -> Any:
+    """JSON has no NaN: non-finite floats become None."""
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
+
+
+def history_entry(
+    i: int, record: dict[str, Any], cached: bool, source: str, objective: str, weight: float
+) -> dict[str, Any]:
+    """One line of the history: the record without bulky fields, plus ``i``, ``value``, ``source``
+    (``sobol``, ``gp``, ``random`` or ``grid``) and ``cached`` (came from the store, not simulated now)."""
+    entry = {k: _clean(v) for k, v in record.items() if k not in _BULKY}
+    entry["i"] = i
+    entry["z"] = [float(record["z"][0]), float(record["z"][1])]
+    entry["value"] = objective_value(record, objective, weight)
+    entry["valid"] = bool(record.get("valid", False)) and entry["value"] is not None
+    entry["source"] = source
+    entry["cached"] = bool(cached)
+    return entry
+
+
+def best_entry(history: list[dict[str, Any]]) -> dict[str, Any] | None:
+    """The valid entry with the largest value (the first one on ties), or None."""
+    best = None
+    for e in history:
+        if e["valid"] and (best is None or e["value"] > best["value"]):
+            best = e
+    return best
+
+
+def write_best_grain(path: str, record: dict[str, Any] | None) -> str | None:
+    """Write the best point's grain polygon (if its record has one) as a polygon CSV; return the path."""
+    if not record or not record.get("vertices"):
+        return None
+    from warpgrain.shape.grain import write_polygon_csv
+
+    write_polygon_csv(path, np.asarray(record["vertices"], dtype=np.float64))
+    return path

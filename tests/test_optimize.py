@@ -1,0 +1,284 @@
+"""The optimiser's search loop, on cheap stand-in objectives (no simulation).
+
+The real decode -> pluviate -> measure evaluation is exercised in test_optimize_real.py.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+from optimize.objective import (
+    BUMP_ARGMAX,
+    FunctionEvaluator,
+    bump_coordination,
+    bump_function,
+    bump_phi,
+    check_objective,
+    objective_value,
+)
+from optimize.search import SearchConfig, run_search
+from optimize.space import check_bounds, grid_points, parse_bounds
+from warpgrain.errors import UserError
+
+# Cheaper acquisition optimisation for tests that check bookkeeping rather than search quality.
+FAST = {"num_restarts": 3, "raw_samples": 64, "mc_samples": 64}
+
+
+def cfg(**kw: object) -> SearchConfig:
+    return SearchConfig(**kw)  # type: ignore[arg-type]
+
+
+# =============================================================================== search quality
+def test_search_finds_the_known_optimum_of_a_test_function(tmp_path):
+    # bump_phi = 0.70 + 0.18 * bump: global max 0.88 at (2.2, -1.3), a lower hill (0.79) at (-2.5, 2.5).
+    assert bump_function(BUMP_ARGMAX) == pytest.approx(1.0, abs=1e-12)
+    res = run_search(
+        FunctionEvaluator(), cfg(objective="phi", budget=20, seed=0), str(tmp_path), record=False
+    )
+    assert res["evaluations"] == 20 and len(res["history"]) == 20
+    # Tolerance: within 0.25 latent units of the argmax and 0.1% of the maximum, after 20 evaluations.
+    assert np.hypot(*(np.array(res["best_z"]) - BUMP_ARGMAX)) < 0.25
+    assert res["best_value"] >= 0.88 * 0.999
+    assert res["best_value"] == pytest.approx(bump_phi(np.array(res["best_z"])), rel=1e-12)
+    # The GP took over after the Sobol start and its own best guess is near the optimum too.
+    sources = [e["source"] for e in res["history"]]
+    assert sources[:5] == ["sobol"] * 5 and sources.count("gp") >= 10
+    assert np.hypot(*(np.array(res["surrogate_best"]["z"]) - BUMP_ARGMAX)) < 0.3
+
+
+def test_objective_z_and_mix_pick_their_own_maxima():
+    z_phi, z_z = BUMP_ARGMAX, -BUMP_ARGMAX  # bump_coordination peaks at -BUMP_ARGMAX
+    m_phi = {"phi": bump_phi(z_phi), "Z": bump_coordination(z_phi)}
+    m_z = {"phi": bump_phi(z_z), "Z": bump_coordination(z_z)}
+    assert objective_value(m_phi, "phi") > objective_value(m_z, "phi")
+    assert objective_value(m_z, "Z") > objective_value(m_phi, "Z")
+    # mix = w phi / 0.9069 + (1 - w) Z / 4
+    assert objective_value({"phi": 0.9069, "Z": 4.0}, "mix", 0.3) == pytest.approx(1.0, abs=1e-4)
+    assert objective_value({"phi": 0.8, "Z": 3.0}, "mix", 1.0) == pytest.approx(0.8 / 0.906899682, rel=1e-6)
+    assert objective_value({"valid": False, "phi": 0.8, "Z": 3.0}, "phi") is None
+    assert objective_value({"phi": float("nan"), "Z": 3.0}, "phi") is None
+
+
+# =============================================================================== determinism, batches
+def test_same_seed_gives_the_same_proposals_and_another_seed_others(tmp_path):
+    runs = [
+        run_search(FunctionEvaluator(), cfg(budget=8, seed=s, **FAST), str(tmp_path / f"r{k}"), record=False)
+        for k, s in enumerate((3, 3, 4))
+    ]
+    zs = [[e["z"] for e in r["history"]] for r in runs]
+    assert zs[0] == zs[1]  # bit-identical, GP steps included
+    assert zs[0] != zs[2]
+    assert [e["source"] for e in runs[0]["history"]].count("gp") == 3
+
+
+def test_batches_of_q_points_respect_the_budget_and_are_distinct(tmp_path):
+    res = run_search(
+        FunctionEvaluator(), cfg(budget=10, batch=3, seed=1, **FAST), str(tmp_path), record=False
+    )
+    z = np.array([e["z"] for e in res["history"]])
+    assert len(z) == 10  # 6 Sobol points (5 rounded up to whole batches), then q = 3, then the 1 left
+    assert [e["source"] for e in res["history"]][:6] == ["sobol"] * 6
+    d = np.hypot(*(z[:, None, :] - z[None, :, :]).transpose(2, 0, 1))
+    assert d[~np.eye(10, dtype=bool)].min() > 1e-3 * np.hypot(8, 8)
+    state = json.loads((tmp_path / "search_state.json").read_text())
+    assert [p["z"] for p in state["proposals"]] == z.tolist()
+
+
+def test_parallel_workers_give_the_same_search_as_one_worker(tmp_path):
+    # Two spawned worker processes (the evaluator must pickle); the proposals do not depend on
+    # which evaluation finishes first.
+    a = run_search(
+        FunctionEvaluator(), cfg(budget=6, batch=2, seed=2, **FAST), str(tmp_path / "a"), record=False
+    )
+    b = run_search(
+        FunctionEvaluator(),
+        cfg(budget=6, batch=2, seed=2, **FAST),
+        str(tmp_path / "b"),
+        workers=2,
+        record=False,
+    )
+    assert [e["z"] for e in a["history"]] == [e["z"] for e in b["history"]]
+    assert [e["value"] for e in a["history"]] == [e["value"] for e in b["history"]]
+
+
+# =============================================================================== invalid decodes
+def broken_left(z: np.ndarray) -> str | None:
+    return "pieces: decoded image has 2 pieces" if z[0] < -1.0 else None
+
+
+def test_invalid_decodes_are_recorded_kept_out_of_the_gp_and_do_not_stop_the_search(tmp_path, monkeypatch):
+    import optimize.search as search
+
+    seen_X: list[np.ndarray] = []
+    real_fit = search.fit_surrogate
+
+    def spy(X, Y, bounds, seed=0):
+        seen_X.append(np.array(X))
+        return real_fit(X, Y, bounds, seed=seed)
+
+    monkeypatch.setattr(search, "fit_surrogate", spy)
+    ev = FunctionEvaluator(name="bump-broken-left", invalid=broken_left)
+    res = run_search(ev, cfg(budget=12, seed=0, **FAST), str(tmp_path), record=True)
+    bad = [e for e in res["history"] if not e["valid"]]
+    assert bad and res["n_invalid"] == len(bad)
+    for e in bad:
+        assert e["z"][0] < -1.0 and e["value"] is None and e["stage"] == "decode"
+        assert e["reason"].startswith("pieces")
+    assert seen_X and all((X[:, 0] >= -1.0).all() for X in seen_X)  # no invalid point in the GP's data
+    assert res["best_value"] is not None and res["best_z"][0] >= -1.0
+    # The invalid points are stored too: a rerun does not decode them again.
+    again = run_search(ev, cfg(budget=12, seed=0, **FAST), str(tmp_path), record=False)
+    assert again["n_simulated"] == 0 and again["n_cached"] == 12
+
+
+def test_an_evaluation_that_crashes_is_reported_not_stored_and_the_search_goes_on(tmp_path):
+    res = run_search(
+        FunctionEvaluator(name="flaky", phi_fn=flaky_phi),
+        cfg(budget=7, seed=5, **FAST),
+        str(tmp_path),
+        record=False,
+    )
+    bad = [e for e in res["history"] if not e["valid"]]
+    assert len(bad) >= 1 and all(e["stage"] == "evaluation" and "RuntimeError" in e["reason"] for e in bad)
+    assert res["best_value"] is not None
+    # Crashed evaluations are not in the store (a rerun retries them); the others are.
+    from optimize.store import open_store
+
+    with open_store(tmp_path / "store.sqlite", readonly=True) as st:
+        assert len(st) == 7 - len(bad)
+        assert len(st.failures()) == len(bad)
+
+
+def flaky_phi(z: np.ndarray) -> float:
+    if z[1] > 2.0:
+        raise RuntimeError("simulation blew up")
+    return bump_phi(z)
+
+
+# =============================================================================== kill and resume
+def killing_phi(z: np.ndarray) -> float:
+    # Dies (like a SIGINT) on the call that finds the marker file; counts calls in a file.
+    calls = os.environ["OPT_TEST_CALLS"]
+    with open(calls, "a") as f:
+        f.write("x\n")
+    with open(calls) as f:
+        n = sum(1 for _ in f)
+    if n == int(os.environ.get("OPT_TEST_KILL_AT", "0")):
+        raise KeyboardInterrupt
+    return bump_phi(z)
+
+
+def test_kill_and_resume_reruns_no_finished_evaluation(tmp_path, monkeypatch):
+    calls = tmp_path / "calls.txt"
+    monkeypatch.setenv("OPT_TEST_CALLS", str(calls))
+    ev = FunctionEvaluator(name="bump-counted", phi_fn=killing_phi)
+    c = cfg(budget=9, batch=2, seed=7, **FAST)
+    out = str(tmp_path / "run")
+
+    monkeypatch.setenv("OPT_TEST_KILL_AT", "7")  # dies inside the 4th batch (evaluations 6 and 7)
+    with pytest.raises(KeyboardInterrupt):
+        run_search(ev, c, out)
+    assert calls.read_text().count("x") == 7
+    assert not os.path.exists(os.path.join(out, "search.rrd"))  # no half-written recording
+    assert not any(".tmp" in f for f in os.listdir(out))
+
+    monkeypatch.setenv("OPT_TEST_KILL_AT", "0")
+    res = run_search(ev, c, out)
+    # 6 finished before the kill; the 7th died, so 9 - 6 = 3 evaluations are run now.
+    assert res["n_simulated"] == 3 and res["n_cached"] == 6 and res["n_replayed"] == 8
+    assert calls.read_text().count("x") == 7 + 3
+
+    # The resumed search is the uninterrupted one, point for point.
+    ref = run_search(
+        FunctionEvaluator(name="bump-counted", phi_fn=killing_phi), c, str(tmp_path / "ref"), record=False
+    )
+    assert [e["z"] for e in res["history"]] == [e["z"] for e in ref["history"]]
+    assert [e["cached"] for e in res["history"]] == [True] * 6 + [False] * 3
+    assert os.path.getsize(res["paths"]["recording"]) > 0
+
+    # A larger budget extends the finished run: only the new points are evaluated.
+    before = calls.read_text().count("x")
+    more = run_search(ev, cfg(budget=11, batch=2, seed=7, **FAST), out, record=False)
+    assert more["n_simulated"] == 2 and more["n_cached"] == 9
+    assert [e["z"] for e in more["history"]][:9] == [e["z"] for e in res["history"]]
+    assert calls.read_text().count("x") == before + 2
+
+
+# =============================================================================== files
+def test_result_json_and_the_search_recording(tmp_path):
+    from warpgrain.record import read_recording
+
+    res = run_search(FunctionEvaluator(), cfg(budget=7, seed=0, image_res=16, **FAST), str(tmp_path))
+    on_disk = json.loads((tmp_path / "result.json").read_text())
+    for k in ("best_z", "best_value", "history", "evaluations"):
+        assert k in on_disk
+    assert on_disk["evaluations"] == 7 and on_disk["finished"] is True
+    assert on_disk["best_value"] == max(e["value"] for e in on_disk["history"])
+    assert len(on_disk["best_z_L"]) == 20 and on_disk["best_z_L"][1] == -4.0
+    assert on_disk["best_z_L"][2:4] == on_disk["best_z"] and res["best_z"] == on_disk["best_z"]
+    rec = read_recording(res["paths"]["recording"])
+    ents = rec["entities"]
+    assert ents["/objective/value"]["rows"] == 7 and ents["/search/points"]["rows"] == 7
+    # One surrogate image per GP step (evaluations 5 and 6) plus the final one.
+    assert ents["/surrogate/mean"]["rows"] == 3
+    assert "evaluation" in rec["timelines"]
+
+
+# =============================================================================== grid mode
+def test_grid_mode_evaluates_the_papers_121_points_and_draws_the_maps(tmp_path):
+    from optimize.grid import grid_maps, run_grid
+
+    res = run_grid(FunctionEvaluator(), str(tmp_path), objective="Z", record=False)
+    assert res["evaluations"] == 121 and res["mode"] == "grid"
+    z3, z4, maps = grid_maps(res)
+    assert np.allclose(z3, np.arange(-4, 4.01, 0.8)) and np.allclose(z4, z3)
+    assert maps["phi"].shape == (11, 11)
+    j, i = 4, 9  # [j, i] is at (z3[i], z4[j])
+    assert maps["phi"][j, i] == pytest.approx(bump_phi(np.array([z3[i], z4[j]])))
+    # The best of the grid is the grid point nearest Z's peak at (-2.2, 1.3): (-2.4, 1.6).
+    assert res["best_z"] == pytest.approx([-2.4, 1.6])
+    assert res["best_value"] == pytest.approx(np.nanmax(maps["Z"]))
+    png = tmp_path / "fig7_latent_maps.png"
+    assert png.stat().st_size > 10_000 and res["paths"]["figure"] == str(png)
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_grid_points_match_the_vae_grid():
+    from warpgrain.vae.latent import s_grid
+
+    _, _, pts = grid_points()
+    assert pts.shape == (121, 2)
+    assert np.allclose(pts, s_grid(), atol=1e-12)
+
+
+# =============================================================================== bad input
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("-5,4,-4,4", "leave S's box"),
+        ("-4,4.5", "leave S's box"),
+        ("nan,4,-4,4", "finite"),
+        ("1,-1,-4,4", "below its upper"),
+        ("-4,4,-4", "2 or 4"),
+        ("a,b", "numbers"),
+    ],
+)
+def test_bad_bounds_are_user_errors(text, match):
+    with pytest.raises(UserError, match=match):
+        parse_bounds(text)
+
+
+def test_bad_objective_weight_and_budget_are_user_errors(tmp_path):
+    with pytest.raises(UserError, match="unknown objective 'volume'"):
+        check_objective("volume")
+    with pytest.raises(UserError, match="weight"):
+        check_objective("mix", float("nan"))
+    with pytest.raises(UserError, match="budget"):
+        run_search(FunctionEvaluator(), cfg(budget=0), str(tmp_path))
+    with pytest.raises(UserError, match="bounds"):
+        check_bounds(np.array([[-4.0, 4.0], [-4.0, np.inf]]))
+    assert parse_bounds("-4,4").tolist() == [[-4, 4], [-4, 4]]

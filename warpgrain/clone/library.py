@@ -1,0 +1,552 @@
+"""The shape library: GA grains over the paper's (R, C, A) grid, or a uniform sample for VAE training.
+
+File format (one SQLite 3 file, e.g. ``data/library/rca.sqlite``)
+----------------------------------------------------------------
+Table ``meta`` (``key TEXT PRIMARY KEY, value TEXT``), values JSON-encoded:
+
+- ``format`` = "warpgrain-library", ``version`` = 1;
+- ``kind``: "grid" (the paper's R x C x A grid) or "training" (uniform random targets);
+- ``params``: the `CloneParams` of every run (dict); ``seed``: the base seed (int);
+- ``grid``: {"R": [...], "C": [...], "A": [...]} the grid axes (kind "grid");
+- ``ranges``: {"R": [lo, hi], "C": [lo, hi], "A": [lo, hi]} the sampling box (kind "training");
+- ``attempts``: GA runs (different seeds) tried per task before it counts as failed;
+- ``probe``: kind "grid": a grid point whose first ``probe`` realisations all failed is a hole and
+  its other realisations are not tried (rows with status "skipped");
+- ``n_boundary``: boundary samples per grain (128).
+
+Table ``grains``, one row per task, i.e. per (grid point, realisation) for kind "grid" and per
+sample index (realisation 0) for kind "training"; primary key ``(point, realisation)``:
+
+==================  ==========  ==================================================================
+column              type        meaning
+==================  ==========  ==================================================================
+point               INTEGER     grid-point index ``(iR * nC + iC) * nA + iA``, or sample index
+realisation         INTEGER     0 .. realisations-1 (kind "grid"), 0 (kind "training")
+R_target, C_target,
+A_target            REAL        the target
+status              TEXT        "converged", "failed" (every attempt failed) or "skipped" (hole)
+seed                INTEGER     seed of the stored run (``clone(target, seed, params)`` redoes it)
+attempts            INTEGER     GA runs made for this task
+R, C, A             REAL        achieved descriptors (``describe()`` of the grain), NULL if skipped
+cost                REAL        eq. 4 cost of the stored grain
+generations         INTEGER     generations of the stored run
+wall_s              REAL        seconds spent on the task (all attempts)
+control_points      BLOB        (K, 2) float64 little-endian: Cartesian control points, GA frame
+                                and units (start ellipse area 300); ``record_to_grain`` rebuilds
+                                the grain from these exactly as `clone` built it
+boundary            BLOB        (n_boundary, 2) float32 little-endian: the grain's boundary at
+                                uniform arc length, local frame (centroid 0, major axis on x),
+                                counter-clockwise, scaled to area 1 m^2 (multiply by sqrt(area))
+==================  ==========  ==================================================================
+
+Failed tasks store their best (non-converged) grain too. Each task's row is written in its own
+transaction, so a killed build keeps every finished grain and a restart (same command) runs only
+the tasks without a row; seeds are derived from (base seed, point, realisation, attempt), so a
+resumed build stores exactly what an uninterrupted one would.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import sqlite3
+import time
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from warpgrain.clone.ga import CloneParams, clone, grain_from_control_points
+from warpgrain.errors import UserError
+from warpgrain.shape.grain import Grain, resample_closed
+
+FORMAT = "warpgrain-library"
+VERSION = 1
+N_BOUNDARY = 128
+GRID_R = tuple(round(0.2 + 0.1 * i, 1) for i in range(9))
+"""Roundness axis of the paper's grid: 0.2 .. 1.0 step 0.1."""
+GRID_C = tuple(round(0.7 + 0.1 * i, 1) for i in range(4))
+"""Convexity axis: 0.7 .. 1.0 step 0.1."""
+GRID_A = tuple(round(0.2 + 0.1 * i, 1) for i in range(9))
+"""Aspect-ratio axis: 0.2 .. 1.0 step 0.1."""
+TRAINING_RANGES = {"R": (0.2, 1.0), "C": (0.7, 1.0), "A": (0.2, 1.0)}
+"""Sampling box of the VAE training set: the grid's box."""
+
+_SCHEMA = """
+CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS grains (
+    point INTEGER NOT NULL,
+    realisation INTEGER NOT NULL,
+    R_target REAL NOT NULL, C_target REAL NOT NULL, A_target REAL NOT NULL,
+    status TEXT NOT NULL CHECK (status IN ('converged', 'failed', 'skipped')),
+    seed INTEGER, attempts INTEGER NOT NULL,
+    R REAL, C REAL, A REAL, cost REAL, generations INTEGER, wall_s REAL,
+    control_points BLOB, boundary BLOB,
+    PRIMARY KEY (point, realisation)
+);
+"""
+
+
+@dataclass(frozen=True)
+class LibraryRecord:
+    """One row of a library: a task's target and its GA result."""
+
+    point: int
+    """Grid-point index (kind "grid") or sample index (kind "training")."""
+    realisation: int
+    """Realisation number at the grid point (0 for training samples)."""
+    target: tuple[float, float, float]
+    """Target (R, C, A)."""
+    status: str
+    """"converged", "failed" or "skipped"."""
+    seed: int | None
+    """Seed of the stored GA run."""
+    attempts: int
+    """GA runs made for the task."""
+    R: float | None
+    """Achieved roundness (``describe()`` of the grain)."""
+    C: float | None
+    """Achieved convexity."""
+    A: float | None
+    """Achieved aspect ratio."""
+    cost: float | None
+    """Eq. 4 cost of the stored grain."""
+    generations: int | None
+    """Generations of the stored run."""
+    wall_s: float | None
+    """Seconds spent on the task, all attempts."""
+    control_points: np.ndarray | None
+    """(K, 2) float64, GA units: Cartesian control points in the GA frame."""
+    boundary: np.ndarray | None
+    """(n_boundary, 2) float32, m: boundary at area 1 m^2 in the grain's local frame."""
+    spline_samples: int = 500
+    """Spline samples used to build the grain (the library's ``CloneParams.n_spline``)."""
+
+    @property
+    def converged(self) -> bool:
+        """True when the GA met the tolerance for this task."""
+        return self.status == "converged"
+
+
+# ============================================================================ tasks and seeds
+def grid_points() -> list[tuple[float, float, float]]:
+    """The paper's 324 (R, C, A) grid points, in ``point``-index order."""
+    return [(r, c, a) for r in GRID_R for c in GRID_C for a in GRID_A]
+
+
+def task_seed(base_seed: int, point: int, realisation: int, attempt: int) -> int:
+    """Seed (63-bit int) of one GA run, independent of scheduling and of other tasks."""
+    ss = np.random.SeedSequence([int(base_seed), int(point), int(realisation), int(attempt)])
+    return int(ss.generate_state(1, dtype=np.uint64)[0] >> np.uint64(1))
+
+
+def training_target(base_seed: int, index: int) -> tuple[float, float, float]:
+    """Target of training sample ``index``: uniform in `TRAINING_RANGES`, from (base seed, index)."""
+    rng = np.random.default_rng(np.random.SeedSequence([int(base_seed), 0x7A1, int(index)]))
+    return tuple(float(round(rng.uniform(*TRAINING_RANGES[k]), 6)) for k in "RCA")  # type: ignore[return-value]
+
+
+def run_task(
+    point: int, realisation: int, target: tuple[float, float, float], base_seed: int, attempts: int,
+    params: CloneParams,
+) -> dict[str, Any]:
+    """Run up to ``attempts`` GA runs for one task; the row (dict) for table ``grains``.
+
+    Stops at the first converged run; otherwise keeps the lowest-cost run. Runs in a worker process.
+    """
+    t0 = time.perf_counter()
+    best: tuple[Grain, Any] | None = None
+    n = 0
+    for attempt in range(attempts):
+        n += 1
+        grain, rep = clone(target, task_seed(base_seed, point, realisation, attempt), params)
+        if best is None or rep.cost < best[1].cost:
+            best = (grain, rep)
+        if rep.converged:
+            break
+    assert best is not None
+    grain, rep = best
+    cp = np.asarray(grain.meta["control_points_ga"], dtype="<f8")
+    unit = grain.scaled_to_area(1.0)
+    boundary, _ = resample_closed(np.asarray(unit.vertices), N_BOUNDARY)
+    return {
+        "point": point, "realisation": realisation,
+        "R_target": target[0], "C_target": target[1], "A_target": target[2],
+        "status": "converged" if rep.converged else "failed",
+        "seed": rep.seed, "attempts": n, "R": rep.R, "C": rep.C, "A": rep.A, "cost": rep.cost,
+        "generations": rep.generations, "wall_s": time.perf_counter() - t0,
+        "control_points": cp.tobytes(), "boundary": boundary.astype("<f4").tobytes(),
+    }
+
+
+def _run_task_args(args: tuple) -> dict[str, Any]:
+    return run_task(*args)
+
+
+# ============================================================================ the store
+class LibraryStore:
+    """An open library file: meta, finished tasks, and atomic one-row-per-task inserts."""
+
+    def __init__(self, path: str | os.PathLike, create: bool = False) -> None:
+        self.path = Path(path)
+        if not create and not self.path.is_file():
+            raise UserError(f"library not found: {self.path} (build one with `warpgrain library build`)")
+        if create:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.db = sqlite3.connect(str(self.path), timeout=60.0)
+        try:
+            self.db.executescript(_SCHEMA)
+        except sqlite3.DatabaseError as err:
+            raise UserError(f"{self.path} is not a warpgrain library ({err})") from None
+        self.db.commit()
+
+    def close(self) -> None:
+        """Close the database."""
+        self.db.close()
+
+    def __enter__(self) -> LibraryStore:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @property
+    def meta(self) -> dict[str, Any]:
+        """All ``meta`` entries, JSON-decoded."""
+        return {k: json.loads(v) for k, v in self.db.execute("SELECT key, value FROM meta")}
+
+    def init_meta(self, meta: dict[str, Any], extendable: Iterable[str] = ()) -> None:
+        """Write ``meta`` into a new file, or check it against an existing one (a resumed build must
+        use the same settings; keys in ``extendable`` may change and are updated)."""
+        old = self.meta
+        if old:
+            if old.get("format") != FORMAT:
+                raise UserError(f"{self.path} is not a warpgrain library")
+            for k, v in meta.items():
+                if k in extendable or k not in old:
+                    continue
+                if json.loads(json.dumps(v)) != old[k]:
+                    raise UserError(
+                        f"{self.path} was built with {k}={json.dumps(old[k])}, not {json.dumps(v)}; "
+                        "rerun with the same settings to resume, or choose a new --out"
+                    )
+        with self.db:
+            for k, v in meta.items():
+                if not old or k in extendable or k not in old:
+                    self.db.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (k, json.dumps(v)))
+
+    def done(self) -> set[tuple[int, int]]:
+        """(point, realisation) of every task with a row."""
+        return set(self.db.execute("SELECT point, realisation FROM grains"))
+
+    def statuses(self) -> dict[tuple[int, int], str]:
+        """Status of every finished task."""
+        return {(p, r): s for p, r, s in self.db.execute("SELECT point, realisation, status FROM grains")}
+
+    def insert(self, row: dict[str, Any]) -> bool:
+        """Commit one task's row atomically; False (and nothing written) if it already exists."""
+        cols = list(row)
+        with self.db:
+            cur = self.db.execute(
+                f"INSERT OR IGNORE INTO grains ({', '.join(cols)}) VALUES ({', '.join('?' * len(cols))})",
+                [row[c] for c in cols],
+            )
+        return cur.rowcount == 1
+
+    def count(self, status: str | None = None) -> int:
+        """Number of rows (with ``status`` if given)."""
+        if status is None:
+            return int(self.db.execute("SELECT COUNT(*) FROM grains").fetchone()[0])
+        return int(self.db.execute("SELECT COUNT(*) FROM grains WHERE status = ?", (status,)).fetchone()[0])
+
+
+# ============================================================================ building
+def _params_meta(params: CloneParams) -> dict[str, Any]:
+    return params.to_dict()
+
+
+def _execute(
+    store: LibraryStore, tasks: Iterator[tuple], workers: int, progress: Callable[[dict], None] | None,
+    stop: Callable[[int], bool] | None = None,
+) -> int:
+    """Run ``tasks`` (args of `run_task`) on ``workers`` processes, committing each row as it
+    arrives. ``stop(n_in_flight)`` is asked before each submission (lazy task streams); True ends
+    the submissions. Returns the number of rows written."""
+    written = 0
+
+    def commit(row: dict[str, Any]) -> None:
+        nonlocal written
+        written += store.insert(row)
+        if progress is not None:
+            progress(row)
+
+    if workers <= 1:
+        while not (stop is not None and stop(0)):
+            try:
+                args = next(tasks)
+            except StopIteration:
+                break
+            commit(run_task(*args))
+        return written
+    pending: set[Future] = set()
+    exhausted = False
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        try:
+            while True:
+                while (not exhausted and len(pending) < 2 * workers
+                       and not (stop is not None and stop(len(pending)))):
+                    try:
+                        args = next(tasks)
+                    except StopIteration:
+                        exhausted = True
+                        break
+                    pending.add(pool.submit(_run_task_args, args))
+                if not pending:
+                    break
+                finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in finished:
+                    commit(fut.result())
+        except BaseException:
+            for fut in pending:
+                fut.cancel()
+            raise
+    return written
+
+
+def default_workers() -> int:
+    """One worker per core available to this process."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - non-Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def build_grid_library(
+    path: str | os.PathLike,
+    realisations: int = 10,
+    workers: int | None = None,
+    seed: int = 0,
+    attempts: int = 1,
+    probe: int = 3,
+    params: CloneParams | None = None,
+    points: Iterable[int] | None = None,
+    progress: Callable[[dict], None] | None = None,
+    max_tasks: int | None = None,
+) -> dict[str, Any]:
+    """Build (or resume, or extend to more realisations) the (R, C, A)-grid library at ``path``.
+
+    ``points``: restrict to these grid-point indices (default all 324; tests use a few).
+    Realisations ``< probe`` of every point run first; a point whose probes all failed is a hole and
+    its remaining realisations are stored as "skipped" without running. ``max_tasks`` stops after
+    that many new rows (used to simulate an interrupted build). Returns `library_summary`.
+    """
+    if realisations < 1:
+        raise UserError(f"--realisations must be >= 1, got {realisations}")
+    if attempts < 1:
+        raise UserError(f"--attempts must be >= 1, got {attempts}")
+    workers = default_workers() if workers is None else int(workers)
+    params = CloneParams() if params is None else params
+    grid = grid_points()
+    pts = sorted(set(range(len(grid)) if points is None else (int(p) for p in points)))
+    if any(p < 0 or p >= len(grid) for p in pts):
+        raise UserError(f"grid point indices must be in [0, {len(grid) - 1}]")
+    with LibraryStore(path, create=True) as store:
+        store.init_meta(
+            {"format": FORMAT, "version": VERSION, "kind": "grid", "params": _params_meta(params),
+             "seed": int(seed), "attempts": int(attempts), "probe": int(probe), "n_boundary": N_BOUNDARY,
+             "grid": {"R": GRID_R, "C": GRID_C, "A": GRID_A}, "realisations": int(realisations)},
+            extendable=("realisations",),
+        )
+        budget = [max_tasks]
+
+        def take() -> bool:
+            return budget[0] is not None and budget[0] <= 0
+
+        def counted(it: Iterator[tuple]) -> Iterator[tuple]:
+            for args in it:
+                if take():
+                    return
+                if budget[0] is not None:
+                    budget[0] -= 1
+                yield args
+
+        n_probe = min(probe, realisations) if probe > 0 else realisations
+        for phase in (0, 1):
+            done = store.statuses()
+            if phase == 0:
+                wanted = [(p, r) for r in range(n_probe) for p in pts]
+            else:
+                wanted = []
+                for p in pts:
+                    probes = [done.get((p, r)) for r in range(n_probe)]
+                    if None in probes:
+                        continue  # interrupted before its probes finished; a rerun completes it
+                    hole = all(s != "converged" for s in probes)
+                    for r in range(n_probe, realisations):
+                        if (p, r) in done:
+                            continue
+                        if hole:
+                            t = grid[p]
+                            store.insert({"point": p, "realisation": r, "R_target": t[0],
+                                          "C_target": t[1], "A_target": t[2], "status": "skipped",
+                                          "attempts": 0})
+                        else:
+                            wanted.append((p, r))
+            todo = iter([(p, r, grid[p], int(seed), int(attempts), params)
+                         for p, r in wanted if (p, r) not in done])
+            _execute(store, counted(todo), workers, progress)
+            if take():
+                break
+        return library_summary(store)
+
+
+def build_training_library(
+    path: str | os.PathLike,
+    n: int = 10_000,
+    workers: int | None = None,
+    seed: int = 1,
+    attempts: int = 1,
+    params: CloneParams | None = None,
+    progress: Callable[[dict], None] | None = None,
+    max_tasks: int | None = None,
+) -> dict[str, Any]:
+    """Build (or resume) a VAE training set at ``path``: targets uniform in `TRAINING_RANGES`, one GA
+    task per sample index, until ``n`` grains have converged (failed targets are recorded and
+    replaced by the next sample, as the paper does). Returns `library_summary`."""
+    if n < 1:
+        raise UserError(f"--training must be >= 1, got {n}")
+    workers = default_workers() if workers is None else int(workers)
+    params = CloneParams() if params is None else params
+    with LibraryStore(path, create=True) as store:
+        store.init_meta(
+            {"format": FORMAT, "version": VERSION, "kind": "training", "params": _params_meta(params),
+             "seed": int(seed), "attempts": int(attempts), "n_boundary": N_BOUNDARY,
+             "ranges": TRAINING_RANGES, "n_target": int(n)},
+            extendable=("n_target",),
+        )
+        done = store.done()
+        converged = [store.count("converged")]
+        budget = [max_tasks]
+
+        def tasks() -> Iterator[tuple]:
+            i = 0
+            while True:
+                if (i, 0) not in done:
+                    if budget[0] is not None:
+                        if budget[0] <= 0:
+                            return
+                        budget[0] -= 1
+                    yield (i, 0, training_target(seed, i), int(seed), int(attempts), params)
+                i += 1
+
+        def on_row(row: dict) -> None:
+            converged[0] += row["status"] == "converged"
+            if progress is not None:
+                progress(row)
+
+        # Submit only while the converged count plus runs in flight can still fall short of n.
+        _execute(store, tasks(), workers, on_row, stop=lambda in_flight: converged[0] + in_flight >= n)
+        return library_summary(store)
+
+
+# ============================================================================ reading
+def _decode(row: sqlite3.Row, n_spline: int) -> LibraryRecord:
+    cp = bd = None
+    if row["control_points"] is not None:
+        cp = np.frombuffer(row["control_points"], dtype="<f8").reshape(-1, 2).copy()
+    if row["boundary"] is not None:
+        bd = np.frombuffer(row["boundary"], dtype="<f4").reshape(-1, 2).copy()
+    return LibraryRecord(
+        point=int(row["point"]), realisation=int(row["realisation"]),
+        target=(float(row["R_target"]), float(row["C_target"]), float(row["A_target"])),
+        status=str(row["status"]), seed=row["seed"], attempts=int(row["attempts"]),
+        R=row["R"], C=row["C"], A=row["A"], cost=row["cost"], generations=row["generations"],
+        wall_s=row["wall_s"], control_points=cp, boundary=bd, spline_samples=n_spline,
+    )
+
+
+def load_library(path: str | os.PathLike, include_failed: bool = False) -> list[LibraryRecord]:
+    """Records of a library file, ordered by (point, realisation); only converged grains unless
+    ``include_failed`` (then also "failed" and "skipped" rows)."""
+    with LibraryStore(path) as store:
+        meta = store.meta
+        if meta.get("format") != FORMAT:
+            raise UserError(f"{path} is not a warpgrain library")
+        n_spline = int(meta.get("params", {}).get("n_spline", CloneParams().n_spline))
+        store.db.row_factory = sqlite3.Row
+        where = "" if include_failed else "WHERE status = 'converged'"
+        rows = store.db.execute(f"SELECT * FROM grains {where} ORDER BY point, realisation").fetchall()
+        return [_decode(r, n_spline) for r in rows]
+
+
+def record_to_grain(record: LibraryRecord, area: float = 6.0) -> Grain:
+    """The grain of a library record, scaled to ``area`` m^2: rebuilt from its control points exactly
+    as `clone` built it (so ``describe()`` gives the record's R, C, A)."""
+    if record.control_points is None:
+        raise UserError(f"record (point {record.point}, realisation {record.realisation}) has no grain "
+                        f"(status {record.status})")
+    params = CloneParams(n_spline=int(record.spline_samples))
+    meta = {"target": list(record.target), "seed": record.seed, "R": record.R, "C": record.C,
+            "A": record.A, "cost": record.cost, "converged": record.converged,
+            "control_points_ga": record.control_points.tolist(), "source": "warpgrain.clone.library"}
+    return grain_from_control_points(record.control_points, params, area=area, meta=meta)
+
+
+def library_summary(store_or_path: LibraryStore | str | os.PathLike) -> dict[str, Any]:
+    """Counts, holes, convergence rate and descriptor errors of a library (JSON-ready dict)."""
+    if not isinstance(store_or_path, LibraryStore):
+        with LibraryStore(store_or_path) as store:
+            return library_summary(store)
+    store = store_or_path
+    meta = store.meta
+    rows = store.db.execute(
+        "SELECT point, realisation, status, R_target, C_target, A_target, R, C, A, generations, wall_s, "
+        "attempts FROM grains"
+    ).fetchall()
+    statuses = [r[2] for r in rows]
+    n_conv = statuses.count("converged")
+    n_fail = statuses.count("failed")
+    n_skip = statuses.count("skipped")
+    ran = n_conv + n_fail
+    conv = [r for r in rows if r[2] == "converged"]
+    err = np.array([[r[6] - r[3], r[7] - r[4], r[8] - r[5]] for r in conv]) if conv else np.zeros((0, 3))
+    wall = float(sum(r[10] or 0.0 for r in rows))
+    out: dict[str, Any] = {
+        "path": str(store.path),
+        "kind": meta.get("kind"),
+        "rows": len(rows),
+        "converged": n_conv,
+        "failed": n_fail,
+        "skipped": n_skip,
+        "convergence_rate": (n_conv / ran) if ran else None,
+        "ga_runs": int(sum(r[11] for r in rows)),
+        "cpu_s": wall,
+        "converged_per_cpu_s": (n_conv / wall) if wall > 0 else None,
+        "mean_generations_converged": float(np.mean([r[9] for r in conv])) if conv else None,
+        "descriptor_abs_error": {
+            k: {"mean": float(np.mean(np.abs(err[:, i]))), "max": float(np.max(np.abs(err[:, i])))}
+            for i, k in enumerate("RCA")
+        } if conv else None,
+    }
+    if meta.get("kind") == "grid":
+        grid = grid_points()
+        by_point: dict[int, list[str]] = {}
+        for r in rows:
+            by_point.setdefault(r[0], []).append(r[2])
+        holes = sorted(p for p, s in by_point.items() if "converged" not in s)
+        out["realisations"] = meta.get("realisations")
+        out["grid_points_tried"] = len(by_point)
+        out["grid_points_filled"] = len(by_point) - len(holes)
+        out["holes"] = [list(grid[p]) for p in holes]
+        per_c = {}
+        for c in GRID_C:
+            pts_c = [p for p in by_point if math.isclose(grid[p][1], c)]
+            per_c[str(c)] = {"tried": len(pts_c), "holes": sum(p in holes for p in pts_c)}
+        out["holes_by_C"] = per_c
+    else:
+        out["n_target"] = meta.get("n_target")
+    return out

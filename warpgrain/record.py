@@ -1,0 +1,333 @@
+"""Rerun recordings (.rrd) of packings: the scene once, then poses and metrics over time.
+
+Layout of a recording (rerun-sdk 0.41):
+
+* ``/packing`` (static): z-up view coordinates; the scene is the z = 0 plane of a 3D view seen from
+  above (rerun's 2D views cannot instance one shape at many poses; its 3D mesh visualiser can).
+* ``/packing/box`` (static): the walls as a line strip.
+* ``/packing/grains/type_K`` (static): grain type K's outline, once: a filled triangle mesh
+  (``Mesh3D``) plus its boundary as points (``Points3D``). Per recorded frame the same entity gets
+  one ``InstancePoses3D`` with a translation and a z-rotation quaternion per grain of that type, so
+  the viewer draws every grain from the one outline and a 900-grain frame costs 900 poses
+  (28 bytes each before compression), never the outlines again.
+* ``/packing/rve`` (static, optional): the RVE circle.
+* ``/metrics/NAME``: one ``Scalars`` per recorded frame (kinetic energy, contacts, ...).
+* ``/summary`` (static, optional): the result as a JSON text document.
+
+Time lines: ``sim_time`` (a duration, s of simulated time) and ``step`` (a sequence) when given.
+The wall-clock ``log_time`` time line is switched off, so a file depends only on what was logged.
+A default blueprint lays out the packing view beside one time-series view per metric.
+
+This module takes plain arrays: it does not import the simulator (data flows sim -> record).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+PALETTE = [
+    (78, 121, 167),
+    (242, 142, 43),
+    (89, 161, 79),
+    (225, 87, 89),
+    (118, 183, 178),
+    (237, 201, 72),
+    (176, 122, 161),
+    (255, 157, 167),
+    (156, 117, 95),
+    (186, 176, 172),
+]
+"""Fill colour of grain type k is PALETTE[k % 10] (RGB, 0-255)."""
+
+DEFAULT_METRICS = ("kinetic_energy", "contacts")
+"""Metrics that get their own time-series view in the default layout."""
+
+
+def _vertices_of(shape: Any) -> np.ndarray:
+    """(V, 2) float64 outline of a `Grain`-like object (has ``.vertices``) or an array."""
+    v = getattr(shape, "vertices", shape)
+    v = np.asarray(v, dtype=np.float64)
+    if v.ndim != 2 or v.shape[1] != 2 or len(v) < 3:
+        raise ValueError(f"an outline must be a (V >= 3, 2) array, got shape {v.shape}")
+    return v
+
+
+def triangulate(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Triangles covering a simple polygon (V, 2): vertices (V', 2) float64 and indices (T, 3) uint32.
+
+    Constrained Delaunay (shapely >= 2.1), which is right for non-convex outlines too; with an
+    older shapely, a fan from the centroid (right for star-shaped outlines, which grains mostly are).
+    """
+    import shapely
+
+    v = np.asarray(vertices, dtype=np.float64)
+    if hasattr(shapely, "constrained_delaunay_triangles"):
+        tris = shapely.constrained_delaunay_triangles(shapely.Polygon(v))
+        corners = np.array([np.asarray(t.exterior.coords)[:3] for t in tris.geoms])
+        lookup = {(float(x), float(y)): i for i, (x, y) in enumerate(v)}
+        try:
+            idx = np.array(
+                [[lookup[(float(x), float(y))] for x, y in tri] for tri in corners], dtype=np.uint32
+            )
+            return v, idx
+        except KeyError:  # GEOS moved a vertex: fall back to a triangle soup
+            return corners.reshape(-1, 2), np.arange(3 * len(corners), dtype=np.uint32).reshape(-1, 3)
+    c = v.mean(axis=0)
+    n = len(v)
+    idx = np.c_[np.full(n, n), np.arange(n), (np.arange(n) + 1) % n].astype(np.uint32)
+    return np.vstack([v, c]), idx
+
+
+def _z_quaternions(angles: np.ndarray) -> np.ndarray:
+    """(n, 4) float32 quaternions (x, y, z, w) of rotations by ``angles`` (n,) rad about z."""
+    h = 0.5 * np.asarray(angles, dtype=np.float64)
+    q = np.zeros((len(h), 4), dtype=np.float32)
+    q[:, 2] = np.sin(h)
+    q[:, 3] = np.cos(h)
+    return q
+
+
+def _entity_name(name: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_]+", "_", str(name)).strip("_") or "metric"
+
+
+class Recorder:
+    """Writes one .rrd file: `log_scene` once, `log_frame` as the run goes, then `close`.
+
+    ``path``: output file (parent folders are created); ``stride``: `log_frame` records every
+    ``stride``-th call (the first call always; ``force=True`` records regardless, e.g. the final
+    state); ``metrics``: names that get a time-series view in the default layout (others are still
+    recorded); ``application_id``: rerun's application id. Usable as a context manager.
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike,
+        *,
+        stride: int = 1,
+        metrics: Sequence[str] = DEFAULT_METRICS,
+        application_id: str = "warpgrain",
+    ) -> None:
+        import uuid
+
+        import rerun as rr
+
+        if int(stride) < 1:
+            raise ValueError(f"stride must be >= 1, got {stride}")
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.stride = int(stride)
+        self.metrics = tuple(_entity_name(m) for m in metrics)
+        self.frames = 0
+        """Frames recorded so far."""
+        self._calls = 0
+        self._type_of_grain: np.ndarray | None = None
+        self._members: list[np.ndarray] = []
+        self._rr = rr
+        self._rec = rr.RecordingStream(application_id, recording_id=uuid.uuid4())
+        self._rec.set_log_time_enabled(False)
+        self._rec.save(str(self.path))
+        self._closed = False
+
+    # ----------------------------------------------------------------- scene (static)
+    def log_scene(
+        self,
+        grain_types: Sequence[Any],
+        type_of_grain: np.ndarray,
+        box: tuple[float, float] | None = None,
+        box_origin: tuple[float, float] = (0.0, 0.0),
+    ) -> None:
+        """Log the static scene: each grain type's outline once, and the box.
+
+        ``grain_types``: outlines (V_k, 2) m in each type's local frame, or objects with a
+        ``.vertices`` array (such as `Grain`); ``type_of_grain`` (n,) int: the type of each grain;
+        ``box`` (width, height) m of the open box whose floor's left end is at ``box_origin``.
+        Sends the default layout (packing view looking down on the box, metric plots beside).
+        """
+        rr = self._rr
+        tog = np.asarray(type_of_grain, dtype=np.int64).reshape(-1)
+        outlines = [_vertices_of(s) for s in grain_types]
+        if len(tog) and (tog.min() < 0 or tog.max() >= len(outlines)):
+            raise ValueError(f"type_of_grain must lie in [0, {len(outlines) - 1}]")
+        self._type_of_grain = tog
+        self._members = [np.flatnonzero(tog == k) for k in range(len(outlines))]
+        self._rec.log("packing", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        for k, v in enumerate(outlines):
+            pts, tri = triangulate(v)
+            colour = PALETTE[k % len(PALETTE)]
+            z = np.zeros((len(pts), 1), dtype=np.float32)
+            # Lift the outline a hair above the fill so it is drawn on top of it.
+            rim = np.c_[v, np.full(len(v), 1e-3 * float(np.ptp(v[:, 0])))].astype(np.float32)
+            self._rec.log(
+                f"packing/grains/type_{k}",
+                rr.Mesh3D(
+                    vertex_positions=np.hstack([pts.astype(np.float32), z]),
+                    triangle_indices=tri,
+                    albedo_factor=[*colour, 255],
+                ),
+                rr.Points3D(rim, radii=0.01 * float(np.ptp(v[:, 0])), colors=[40, 40, 40]),
+                static=True,
+            )
+        if box is not None:
+            w, h = float(box[0]), float(box[1])
+            x0, y0 = float(box_origin[0]), float(box_origin[1])
+            walls = np.array([[x0, y0 + h, 0], [x0, y0, 0], [x0 + w, y0, 0], [x0 + w, y0 + h, 0]], np.float32)
+            self._rec.log(
+                "packing/box", rr.LineStrips3D([walls], radii=0.003 * w, colors=[20, 20, 20]), static=True
+            )
+        self._send_blueprint(box, box_origin)
+
+    def _send_blueprint(self, box: tuple[float, float] | None, origin: tuple[float, float]) -> None:
+        import rerun.blueprint as rrb
+
+        eye = None
+        if box is not None:
+            cx, cy = origin[0] + 0.5 * box[0], origin[1] + 0.5 * box[1]
+            eye = rrb.EyeControls3D(
+                position=[cx, cy, 1.2 * max(box)], look_target=[cx, cy, 0.0], eye_up=[0.0, 1.0, 0.0]
+            )
+        plots = [rrb.TimeSeriesView(origin=f"/metrics/{m}", name=m) for m in self.metrics]
+        packing = rrb.Spatial3DView(origin="/packing", name="packing", eye_controls=eye)
+        layout = rrb.Horizontal(packing, rrb.Vertical(*plots), column_shares=[3, 2]) if plots else packing
+        self._rec.send_blueprint(
+            rrb.Blueprint(layout, collapse_panels=True), make_active=True, make_default=True
+        )
+
+    def log_rve(self, center: Sequence[float], diameter: float, segments: int = 256) -> None:
+        """Log the RVE circle (static): ``center`` (2,) m, ``diameter`` m."""
+        rr = self._rr
+        th = np.linspace(0.0, 2.0 * np.pi, segments + 1)
+        r = 0.5 * float(diameter)
+        ring = np.c_[center[0] + r * np.cos(th), center[1] + r * np.sin(th), np.full_like(th, 0.01)]
+        self._rec.log(
+            "packing/rve",
+            rr.LineStrips3D([ring.astype(np.float32)], radii=0.1, colors=[30, 90, 220]),
+            static=True,
+        )
+
+    def log_summary(self, result: Mapping[str, Any]) -> None:
+        """Log a result dict (JSON-serialisable) as a static text document at ``/summary``."""
+        text = json.dumps(result, indent=2, default=float)
+        self._rec.log("summary", self._rr.TextDocument(text), static=True)
+
+    # ----------------------------------------------------------------- frames (temporal)
+    def log_frame(
+        self,
+        t: float,
+        positions: np.ndarray,
+        angles: np.ndarray,
+        metrics: Mapping[str, float] | None = None,
+        step: int | None = None,
+        force: bool = False,
+    ) -> bool:
+        """Record the grains' poses and scalar metrics at simulated time ``t`` (s).
+
+        ``positions`` (n, 2) m and ``angles`` (n,) rad per grain; ``metrics`` name -> value;
+        ``step`` the solver step (a second time line). Returns whether this call was recorded
+        (every ``stride``-th call, the first, or ``force``). Needs `log_scene` first.
+        """
+        if self._type_of_grain is None:
+            raise RuntimeError("call log_scene before log_frame")
+        call = self._calls
+        self._calls += 1
+        if not force and call % self.stride != 0:
+            return False
+        rr = self._rr
+        pos = np.asarray(positions, dtype=np.float32).reshape(-1, 2)
+        ang = np.asarray(angles, dtype=np.float64).reshape(-1)
+        if len(pos) != len(self._type_of_grain) or len(ang) != len(pos):
+            raise ValueError(
+                f"frame has {len(pos)} positions and {len(ang)} angles for {len(self._type_of_grain)} grains"
+            )
+        self._rec.set_time("sim_time", duration=float(t))
+        if step is not None:
+            self._rec.set_time("step", sequence=int(step))
+        quat = _z_quaternions(ang)
+        for k, idx in enumerate(self._members):
+            if len(idx) == 0:
+                continue
+            trans = np.zeros((len(idx), 3), dtype=np.float32)
+            trans[:, :2] = pos[idx]
+            self._rec.log(
+                f"packing/grains/type_{k}", rr.InstancePoses3D(translations=trans, quaternions=quat[idx])
+            )
+        for name, value in (metrics or {}).items():
+            self._rec.log(f"metrics/{_entity_name(name)}", rr.Scalars(float(value)))
+        self.frames += 1
+        return True
+
+    # ----------------------------------------------------------------- end
+    def close(self) -> None:
+        """Flush and finish the file (writes rerun's footer). Safe to call twice."""
+        if self._closed:
+            return
+        self._closed = True
+        self._rec.flush()
+        self._rec.disconnect()
+
+    def __enter__(self) -> Recorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+# =============================================================================== reading back
+def read_recording(path: str | os.PathLike) -> dict[str, Any]:
+    """Summarise an .rrd with rerun's own reader (`rerun.chunk.RrdReader`).
+
+    Returns ``{"entities": {path: {"static_rows": int, "rows": int, "static_columns": [..],
+    "columns": [..]}}, "timelines": [..], "blueprints": int}``: ``rows`` counts temporal rows (one
+    per recorded frame for a pose or metric entity), ``static_rows`` static ones, and the column
+    lists name the components seen in each (so one can check outlines were never sent per frame).
+    """
+    import rerun as rr
+
+    reader = rr.chunk.RrdReader(str(path))
+    entities: dict[str, dict[str, Any]] = {}
+    timelines: set[str] = set()
+    for chunk in reader.store().stream():
+        e = entities.setdefault(
+            str(chunk.entity_path), {"static_rows": 0, "rows": 0, "static_columns": set(), "columns": set()}
+        )
+        kind = "static_" if chunk.is_static else ""
+        e[kind + "rows"] += int(chunk.num_rows)
+        e[kind + "columns"].update(c for c in chunk.to_record_batch().schema.names if ":" in c)
+        timelines.update(chunk.timeline_names)
+    for e in entities.values():
+        e["columns"] = sorted(e["columns"])
+        e["static_columns"] = sorted(e["static_columns"])
+    return {"entities": entities, "timelines": sorted(timelines), "blueprints": len(reader.blueprints())}
+
+
+def read_poses(path: str | os.PathLike, grain_type: int = 0) -> list[tuple[float, np.ndarray, np.ndarray]]:
+    """The recorded poses of one grain type, read back with rerun's reader, in time order.
+
+    Returns a list of (sim_time s, translations (m, 2) float32, angles (m,) float64 rad).
+    """
+    import rerun as rr
+
+    entity = f"/packing/grains/type_{grain_type}"
+    frames: list[tuple[float, np.ndarray, np.ndarray]] = []
+    for chunk in rr.chunk.RrdReader(str(path)).store().stream():
+        if str(chunk.entity_path) != entity or chunk.is_static:
+            continue
+        batch = chunk.to_record_batch()
+        names = batch.schema.names
+        t_col = batch.column(names.index("sim_time")).to_pylist()
+        tr = batch.column(names.index("InstancePoses3D:translations")).to_pylist()
+        qu = batch.column(names.index("InstancePoses3D:quaternions")).to_pylist()
+        for t, trans, quat in zip(t_col, tr, qu, strict=True):
+            seconds = t.total_seconds() if hasattr(t, "total_seconds") else float(t) * 1e-9
+            xy = np.array(trans, dtype=np.float32).reshape(-1, 3)[:, :2]
+            q = np.array(quat, dtype=np.float64).reshape(-1, 4)
+            frames.append((seconds, xy, 2.0 * np.arctan2(q[:, 2], q[:, 3])))
+    frames.sort(key=lambda f: f[0])
+    return frames

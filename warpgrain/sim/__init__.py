@@ -1,0 +1,100 @@
+"""LS-DEM engine: rigid 2D grains with boundary nodes and level sets, in NVIDIA Warp.
+
+Public API (other modules code against this; extend, don't break)::
+
+    from warpgrain.sim import (Model, State, Solver, SimulationUnstable, Material, Box, HalfPlane,
+                               get_preset, RunReport)
+    from warpgrain.sim.scenes import pluviation
+
+    material = get_preset("paper")        # Material (frozen dataclass); unknown name -> UserError
+    material = material.replace(mu=0.0)   # variants (validated)
+    model, state = pluviation(shapes, n, box=Box(108.0, 402.0), seed=0, params=material,
+                              device="cpu", dtype="float32", counts=None)
+    solver = Solver(model, dt=None)       # dt=None: automatic stable dt (solver.dt, s)
+    report = solver.run(state, t_max=60.0, max_steps=None, until_rest=True,
+                        callback=None, callback_every=1000)
+        # advances `state` in place; stops at rest, after t_max s of simulated time (of this
+        # run) or max_steps; callback(state, step, t) every callback_every steps (step counted
+        # in this run, t = state.time); raises SimulationUnstable on blow-up
+    report: RunReport(steps, sim_time_s, wall_s, at_rest, stop_reason, dt, steps_per_s,
+                      node_checks, node_checks_per_s, ls_samples, contacts, contact_patches,
+                      pair_rebuilds, max_speed, kinetic_energy); report.as_dict()
+    solver.steps_per_s, solver.node_checks_per_s     # of the last run
+    snap = state.numpy()   # {"positions": (n,2) m, "angles": (n,) rad, "velocities": (n,2) m/s,
+                           #  "omegas": (n,) rad/s}, float64 copies
+    pairs = solver.contact_pairs(state)   # (m, 2) int64: grain pairs i<j whose shapes overlap now
+    solver.energy(state)                  # {"kinetic", "potential", "total"} J per m depth
+    solver.step(state_in, state_out, dt=None)   # one step; the only thing that advances time
+    model.grain_types: list[Grain]; model.type_of_grain: (n,) int32; model.box: Box | None;
+    model.walls: list[HalfPlane]; model.n_grains; model.params: Material; model.masses,
+    model.inertias, model.radii: (n,) float64 (kg, kg m^2 per m depth; m)
+    state = model.state(positions, angles=None, velocities=None, omegas=None); state.copy();
+    state.time (s), state.steps
+
+Other scenes (`warpgrain.sim.scenes`): ``scene`` (anything), ``drop``, ``incline``,
+``disk_grain``, ``rectangle_grain``, ``c_grain``.
+
+Method (the paper's Sect. 3; Kawamoto et al. 2016). Each grain is rigid (x, y, angle; v, omega)
+and carries its type's boundary nodes; each type has one signed-distance level set (negative
+inside). Broadphase: a cell grid on bounding circles (counting sort), with a skin so the pair list
+is rebuilt only every few tens of steps. Narrowphase: the nodes of grain a are sampled in grain
+b's level set by bilinear interpolation, and the other way round; node chunks and nodes outside
+b's bounding circle are skipped first.
+
+Contact law (Table 3 of the paper, linear spring-dashpot) and how forces scale with node count.
+DECISION: forces do *not* scale with the number of nodes in contact. Penetrating nodes that are
+consecutive along a grain's boundary form a contact patch, and each patch is one linear
+spring-dashpot:
+
+- normal: F_n = k_n delta - c_n v_n, with delta the deepest node penetration, the normal the
+  mean of the level-set gradients weighted by penetration * boundary share (`Grain.node_weights`),
+  the contact point the same weighted mean of the node positions, and
+  c_n = 2 zeta_n sqrt(m_eff k_n), zeta = -ln e / sqrt(pi^2 + ln^2 e), m_eff = m_a m_b/(m_a + m_b)
+  (m_a against a wall). F_n is not clipped at zero, so it is exactly the linear model whose
+  restitution is e_n and whose contact time is pi / (omega_0 sqrt(1 - zeta^2));
+- tangential: a spring xi along the tangent with history (carried from step to step by matching
+  patches by their contact point in the first grain's body frame), F_t = -k_s xi - c_s v_t with
+  c_s from e_s likewise, capped by Coulomb at mu * k_n * delta (the elastic part of the normal
+  force: the dashpot's impulse over a contact integrates to zero, so in gross sliding the
+  tangential impulse is exactly mu times the normal impulse); when sliding, xi is reset so the
+  spring plus dashpot equal the cap;
+- the same contact seen from both grains is counted once (the deeper view);
+- up to 4 patches per direction and pair are resolved (non-convex grains touching at several
+  places), each with its own history.
+
+Why: the paper's per-node forces make the contact stiffness proportional to the number of nodes
+in contact, which grows with node density, overlap and orientation, so restitution and contact
+time depend on node count and impact speed; weighting by boundary share (Feldfogel et al. 2023)
+converges under refinement but turns the linear spring into a ~delta^(3/2) law on curved
+surfaces, so e_n is no longer the restitution set. A patch spring keeps Table 3's k_n (N/m per m
+depth) and e_n meaning exactly and is independent of node count to second order in the node
+spacing (tests/test_sim_contact.py checks 1x, 2x and 4x nodes).
+
+Walls: the paper's box (floor y = 0, sides x = 0 and x = width, open top) and any half-plane
+(`HalfPlane`, e.g. `HalfPlane.incline(theta)`), with the same law. Gravity -y. Integrator:
+symplectic (semi-implicit) Euler. Time step, stopping rules and blow-up detection: see
+`warpgrain.sim.solver`.
+
+Specialisation: kernels are generated per float type (float32 default, float64 selectable),
+friction (mu = 0 scenes compile without tangential history) and number of grain types; scenes
+without walls never launch the wall kernel. Device "cpu" by default, "cuda" runs the same code.
+"""
+
+from warpgrain.sim.model import Box, HalfPlane, Model
+from warpgrain.sim.presets import PRESETS, Material, get_preset
+from warpgrain.sim.solver import RunReport, SimulationUnstable, Solver
+from warpgrain.sim.state import ContactState, State
+
+__all__ = [
+    "PRESETS",
+    "Box",
+    "ContactState",
+    "HalfPlane",
+    "Material",
+    "Model",
+    "RunReport",
+    "SimulationUnstable",
+    "Solver",
+    "State",
+    "get_preset",
+]

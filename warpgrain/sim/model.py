@@ -1,0 +1,313 @@
+"""`Model`: the static scene (grain types, per-grain constants, walls, material) as Warp arrays.
+
+Each grain *type* (a `Grain` shape) is stored once: its boundary nodes, node chunks and level set
+are packed with those of the other types into flat arrays with per-type offsets, dimensions,
+origin and spacing. A grain only carries its type index and its mass properties.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from warpgrain.errors import UserError
+from warpgrain.shape.grain import Grain
+from warpgrain.sim import kernels as K
+from warpgrain.sim.presets import Material, get_preset
+
+wp.config.quiet = True  # older Warp
+if hasattr(wp, "LOG_WARNING"):
+    wp.config.log_level = wp.LOG_WARNING  # Warp >= 1.12: no "module loaded" chatter
+_wp_ready = False
+
+
+def init_warp() -> None:
+    """Initialise Warp quietly (idempotent)."""
+    global _wp_ready
+    if not _wp_ready:
+        wp.config.quiet = True
+        wp.init()
+        _wp_ready = True
+
+
+@dataclass(frozen=True)
+class HalfPlane:
+    """A rigid wall: the half-plane ``dot(x - point, normal) < 0`` is solid.
+
+    ``normal`` (unit after construction) points into the free space where grains live.
+    """
+
+    point: tuple[float, float]
+    """(x, y) m, a point on the wall line."""
+    normal: tuple[float, float]
+    """(nx, ny), unit inward normal (into the domain)."""
+
+    def __post_init__(self) -> None:
+        n = np.asarray(self.normal, dtype=np.float64)
+        p = np.asarray(self.point, dtype=np.float64)
+        if n.shape != (2,) or p.shape != (2,) or not (np.all(np.isfinite(n)) and np.all(np.isfinite(p))):
+            raise UserError(f"a wall needs finite 2D point and normal, got {self.point}, {self.normal}")
+        ln = float(np.hypot(*n))
+        if ln == 0.0:
+            raise UserError("a wall normal must not be zero")
+        object.__setattr__(self, "normal", (float(n[0] / ln), float(n[1] / ln)))
+        object.__setattr__(self, "point", (float(p[0]), float(p[1])))
+
+    @classmethod
+    def incline(cls, angle: float, point: tuple[float, float] = (0.0, 0.0)) -> HalfPlane:
+        """A floor tilted by ``angle`` rad (counter-clockwise): it rises towards +x."""
+        return cls(point, (-math.sin(angle), math.cos(angle)))
+
+    def distance(self, x: np.ndarray) -> np.ndarray:
+        """Signed distance of points (N, 2) m from the wall, positive in free space -> (N,) m."""
+        return (np.asarray(x, dtype=np.float64) - np.asarray(self.point)) @ np.asarray(self.normal)
+
+
+@dataclass(frozen=True)
+class Box:
+    """The paper's container: floor y = 0, side walls x = 0 and x = width, open top.
+
+    ``height`` (m) is the nominal box height (402 m in the paper); nothing stops grains above it.
+    """
+
+    width: float = 108.0
+    """m (the paper's (R, C, A) sims: 108; VAE sims: 64)."""
+    height: float = 402.0
+    """m, nominal (open top)."""
+
+    def __post_init__(self) -> None:
+        for key in ("width", "height"):
+            v = getattr(self, key)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise UserError(f"box {key} must be a positive number of metres, got {v!r}")
+
+    def walls(self) -> list[HalfPlane]:
+        """Floor, left wall, right wall."""
+        return [
+            HalfPlane((0.0, 0.0), (0.0, 1.0)),
+            HalfPlane((0.0, 0.0), (1.0, 0.0)),
+            HalfPlane((float(self.width), 0.0), (-1.0, 0.0)),
+        ]
+
+
+def _chunks(n_nodes: int) -> list[tuple[int, int]]:
+    """Split nodes 0..n-1 into ~sqrt(n) runs of consecutive nodes, each ~sqrt(n) long."""
+    size = int(min(16, max(4, round(math.sqrt(n_nodes)))))
+    n_chunks = max(1, int(math.ceil(n_nodes / size)))
+    edges = np.linspace(0, n_nodes, n_chunks + 1).round().astype(int)
+    return [(int(edges[k]), int(edges[k + 1])) for k in range(n_chunks) if edges[k + 1] > edges[k]]
+
+
+class Model:
+    """Static scene: grain types, which grain has which type, material, walls, device and dtype.
+
+    Build a `State` with :meth:`state`. Warp arrays (on ``device``, float type ``dtype``):
+
+    - ``geometry`` (a kernels.Geometry struct): per type T: ``t_node_start``, ``t_node_count``,
+      ``t_chunk_start``, ``t_chunk_count`` (T,) int32; ``t_radius`` (T,) m (bounding radius plus
+      one level-set cell); ``t_h_node`` (T,) m (mean node spacing); ``t_ls_start``, ``t_ls_nx``,
+      ``t_ls_ny`` (T,) int32; ``t_ls_origin`` (T,) vec2 m; ``t_ls_inv_h`` (T,) 1/m. Flat:
+      ``node_pos`` (N,) vec2 m and ``node_w`` (N,) m (boundary share) in the local frame;
+      ``chunk_center`` (C,) vec2 m, ``chunk_radius`` (C,) m, ``chunk_begin``/``chunk_end`` (C,)
+      int32 node ranges; ``ls`` (L,) m, every type's level set row-major.
+    - ``grains`` (kernels.Grains): ``type`` (n,) int32, ``mass`` (n,) kg, ``inv_mass`` (n,) 1/kg,
+      ``inertia`` (n,) kg m^2, ``inv_inertia`` (n,) 1/(kg m^2), ``radius`` (n,) m, ``d_eq`` (n,) m.
+      Masses are per unit depth: density * area, density * polar moment of area.
+    - ``wall_point``, ``wall_normal``: (W,) vec2, m and unit.
+    """
+
+    def __init__(
+        self,
+        grain_types: Sequence[Grain],
+        type_of_grain: Sequence[int] | np.ndarray,
+        params: Material | str | None = None,
+        walls: Sequence[HalfPlane] = (),
+        box: Box | None = None,
+        device: str = "cpu",
+        dtype: str = "float32",
+    ) -> None:
+        init_warp()
+        if dtype not in ("float32", "float64"):
+            raise UserError(f"dtype must be 'float32' or 'float64', got {dtype!r}")
+        self.params: Material = get_preset(params) if not isinstance(params, Material) else params
+        if params is None:
+            self.params = get_preset("paper")
+        self.grain_types: list[Grain] = list(grain_types)
+        if not self.grain_types:
+            raise UserError("a model needs at least one grain type")
+        self.type_of_grain: np.ndarray = np.asarray(type_of_grain, dtype=np.int32).reshape(-1)
+        if self.type_of_grain.size == 0:
+            raise UserError("a model needs at least one grain")
+        if self.type_of_grain.min() < 0 or self.type_of_grain.max() >= len(self.grain_types):
+            raise UserError(f"grain type indices must lie in [0, {len(self.grain_types) - 1}]")
+        self.box: Box | None = box
+        wall_list = list(walls)
+        if box is not None:
+            wall_list = box.walls() + wall_list
+        self.walls: list[HalfPlane] = wall_list
+        self.device = str(wp.get_device(device))
+        self.dtype = dtype
+        self.n_grains: int = int(self.type_of_grain.size)
+        self.single_type: bool = len(self.grain_types) == 1
+        self.frictional: bool = self.params.mu > 0.0
+        self.k = K.get_kernels(dtype, self.frictional, self.single_type)
+        self.np_float = np.float32 if dtype == "float32" else np.float64
+        self._build_types()
+        self._build_grains()
+        self._build_walls()
+
+    # ------------------------------------------------------------------ construction
+    def _build_types(self) -> None:
+        rho = self.params.density
+        f = self.np_float
+        node_start, node_count, chunk_start, chunk_count = [], [], [], []
+        radius, h_node, ls_start, ls_nx, ls_ny, ls_origin, ls_inv_h = [], [], [], [], [], [], []
+        nodes, weights, c_center, c_radius, c_begin, c_end, ls_values = [], [], [], [], [], [], []
+        self.type_mass = np.zeros(len(self.grain_types))
+        self.type_inertia = np.zeros(len(self.grain_types))
+        self.type_radius = np.zeros(len(self.grain_types))
+        self.type_d_eq = np.zeros(len(self.grain_types))
+        self.type_ls_spacing = np.zeros(len(self.grain_types))
+        n_off = c_off = l_off = 0
+        for t, g in enumerate(self.grain_types):
+            if not isinstance(g, Grain):
+                raise UserError(f"grain type {t} is not a Grain (got {type(g).__name__})")
+            pts = np.asarray(g.nodes, dtype=np.float64)
+            w = np.asarray(g.node_weights, dtype=np.float64)
+            ls = g.levelset
+            n = len(pts)
+            chunks = _chunks(n)
+            node_start.append(n_off)
+            node_count.append(n)
+            chunk_start.append(c_off)
+            chunk_count.append(len(chunks))
+            for a, b in chunks:
+                seg = pts[a:b]
+                centre = 0.5 * (seg.min(axis=0) + seg.max(axis=0))
+                c_center.append(centre)
+                c_radius.append(float(np.max(np.hypot(*(seg - centre).T))) * (1 + 1e-6) + 1e-9)
+                c_begin.append(n_off + a)
+                c_end.append(n_off + b)
+            nodes.append(pts)
+            weights.append(w)
+            ny, nx = ls.values.shape
+            # Margin of one cell: the bilinear interpolant may dip below zero just outside the polygon.
+            r = max(g.bounding_radius, float(np.max(np.hypot(*pts.T)))) + ls.spacing
+            radius.append(r)
+            h_node.append(g.perimeter / n)
+            ls_start.append(l_off)
+            ls_nx.append(nx)
+            ls_ny.append(ny)
+            ls_origin.append(np.asarray(ls.origin, dtype=np.float64))
+            ls_inv_h.append(1.0 / ls.spacing)
+            ls_values.append(np.asarray(ls.values, dtype=np.float64).ravel())
+            n_off += n
+            c_off += len(chunks)
+            l_off += nx * ny
+            self.type_mass[t] = rho * g.area
+            self.type_inertia[t] = rho * g.polar_moment
+            self.type_radius[t] = r
+            self.type_d_eq[t] = g.equivalent_diameter
+            self.type_ls_spacing[t] = ls.spacing
+        dev = self.device
+        V2 = self.k.V2
+        F = self.k.F
+
+        def i32(a: list) -> wp.array:
+            return wp.array(np.asarray(a, dtype=np.int32), dtype=wp.int32, device=dev)
+
+        def fl(a: object) -> wp.array:
+            return wp.array(np.asarray(a, dtype=f), dtype=F, device=dev)
+
+        def v2(a: object) -> wp.array:
+            return wp.array(np.asarray(a, dtype=f).reshape(-1, 2), dtype=V2, device=dev)
+
+        geo = self.k.Geometry()
+        geo.t_node_start = i32(node_start)
+        geo.t_node_count = i32(node_count)
+        geo.t_chunk_start = i32(chunk_start)
+        geo.t_chunk_count = i32(chunk_count)
+        geo.t_radius = fl(radius)
+        geo.t_h_node = fl(h_node)
+        geo.t_ls_start = i32(ls_start)
+        geo.t_ls_nx = i32(ls_nx)
+        geo.t_ls_ny = i32(ls_ny)
+        geo.t_ls_origin = v2(np.array(ls_origin))
+        geo.t_ls_inv_h = fl(ls_inv_h)
+        geo.node_pos = v2(np.concatenate(nodes))
+        geo.node_w = fl(np.concatenate(weights))
+        geo.chunk_center = v2(np.array(c_center))
+        geo.chunk_radius = fl(c_radius)
+        geo.chunk_begin = i32(c_begin)
+        geo.chunk_end = i32(c_end)
+        geo.ls = fl(np.concatenate(ls_values))
+        self.geometry = geo
+        self.type_node_count = np.asarray(node_count)
+
+    def _build_grains(self) -> None:
+        t = self.type_of_grain
+        f = self.np_float
+        dev = self.device
+        F = self.k.F
+        self.masses: np.ndarray = self.type_mass[t]
+        """(n,) float64, kg per unit depth."""
+        self.inertias: np.ndarray = self.type_inertia[t]
+        """(n,) float64, kg m^2 per unit depth, about the centroid."""
+        self.radii: np.ndarray = self.type_radius[t]
+        """(n,) float64, m: bounding radius used by the broadphase."""
+        gr = self.k.Grains()
+        gr.type = wp.array(t, dtype=wp.int32, device=dev)
+        gr.mass = wp.array(self.masses.astype(f), dtype=F, device=dev)
+        gr.inv_mass = wp.array((1.0 / self.masses).astype(f), dtype=F, device=dev)
+        gr.inertia = wp.array(self.inertias.astype(f), dtype=F, device=dev)
+        gr.inv_inertia = wp.array((1.0 / self.inertias).astype(f), dtype=F, device=dev)
+        gr.radius = wp.array(self.radii.astype(f), dtype=F, device=dev)
+        gr.d_eq = wp.array(self.type_d_eq[t].astype(f), dtype=F, device=dev)
+        self.grains = gr
+        law = self.k.Law()
+        p = self.params
+        law.k_n = F(p.k_n)
+        law.k_s = F(p.k_s)
+        law.zeta_n = F(p.zeta_n)
+        law.zeta_s = F(p.zeta_s)
+        law.mu = F(p.mu)
+        self.law = law
+        self.gravity = self.k.V2(0.0, -p.gravity)
+
+    def _build_walls(self) -> None:
+        f = self.np_float
+        pts = np.array([w.point for w in self.walls], dtype=f).reshape(-1, 2)
+        nrm = np.array([w.normal for w in self.walls], dtype=f).reshape(-1, 2)
+        self.wall_point = wp.array(pts, dtype=self.k.V2, device=self.device)
+        self.wall_normal = wp.array(nrm, dtype=self.k.V2, device=self.device)
+
+    # ------------------------------------------------------------------ derived
+    @property
+    def n_walls(self) -> int:
+        """Number of half-plane walls (3 for the paper's box)."""
+        return len(self.walls)
+
+    @property
+    def critical_mass(self) -> float:
+        """Smallest effective mass a contact can have, kg: over types,
+        1 / (2 (1/m + r_bound^2 / I)) (two such grains touching at their bounding radius)."""
+        inv = 1.0 / self.type_mass + self.type_radius**2 / self.type_inertia
+        used = np.unique(self.type_of_grain)
+        return float(1.0 / (2.0 * inv[used].max()))
+
+    def state(
+        self,
+        positions: np.ndarray,
+        angles: np.ndarray | None = None,
+        velocities: np.ndarray | None = None,
+        omegas: np.ndarray | None = None,
+    ):
+        """A `State` for this model: positions (n, 2) m, angles (n,) rad, velocities (n, 2) m/s,
+        omegas (n,) rad/s (missing ones are zero)."""
+        from warpgrain.sim.state import State
+
+        return State.from_numpy(self, positions, angles, velocities, omegas)

@@ -1,0 +1,121 @@
+"""Material and numerical parameters of a simulation, and the named presets.
+
+`Material` bundles what the contact law needs (the paper's Table 3) with the numerical knobs
+(time-step safety factor, rest and blow-up tolerances, neighbour-list skin). Presets:
+
+- ``"paper"``: Table 3 exactly (density 2650 kg/m^3, k_n = k_s = 1e11 kg/s^2, mu = 0.5,
+  e_n = 0.4, e_s = 0.5) with ``dt_factor`` 0.2.
+- ``"fast"``: a *provisional guess*, to be replaced by the measured choice of the speed-vs-error
+  benchmark (issue 6): the same friction and restitution, stiffness 100x lower (k = 1e9 kg/s^2;
+  static overlaps in a 900-grain pile stay below ~0.5 % of a grain diameter) and ``dt_factor``
+  0.3, so each step is ~15x longer than with ``"paper"``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, replace
+
+from warpgrain.errors import UserError
+
+
+@dataclass(frozen=True)
+class Material:
+    """Contact law (paper's Table 3) and numerical parameters; SI units.
+
+    Stiffnesses are per unit depth (2D), so a force is N/m and k is (N/m)/m = kg/s^2.
+    """
+
+    density: float = 2650.0
+    """Grain density, kg/m^3 (mass per unit depth = density * area)."""
+    k_n: float = 1e11
+    """Normal contact stiffness, kg/s^2: force per unit depth = k_n * penetration depth."""
+    k_s: float = 1e11
+    """Tangential (shear) spring stiffness, kg/s^2."""
+    mu: float = 0.5
+    """Coulomb friction coefficient (grain-grain and grain-wall)."""
+    e_n: float = 0.4
+    """Normal coefficient of restitution, in (0, 1]; sets the normal dashpot."""
+    e_s: float = 0.5
+    """Shear coefficient of restitution, in (0, 1]; sets the tangential dashpot."""
+    gravity: float = 9.81
+    """Gravitational acceleration, m/s^2, along -y."""
+    dt_factor: float = 0.2
+    """Automatic dt = dt_factor * sqrt(m_crit / max(k_n, k_s)) (see `Solver.stable_dt`).
+    Symplectic Euler is stable up to dt_factor = 2 (undamped); 0.2 resolves a contact in >= 15 steps."""
+    rest_speed: float = 0.01
+    """At rest: the fastest boundary point of any grain (|v| + |omega| r_bound) moves slower
+    than this, m/s ..."""
+    rest_time: float = 0.25
+    """... continuously for this long, s (converted to ceil(rest_time / dt) steps)."""
+    check_every: int = 64
+    """Most steps between two host-side checks (rest, blow-up, neighbour list); a power of two."""
+    overlap_tol: float = 0.2
+    """Blow-up: a penetration deeper than this fraction of the smaller equivalent diameter."""
+    energy_tol: float = 0.05
+    """Blow-up: kinetic + gravitational energy above its start value by more than this fraction of
+    max(initial kinetic energy, total weight * mean equivalent diameter)."""
+    skin: float = 0.2
+    """Neighbour-list skin as a fraction of the largest bounding radius."""
+    name: str = "custom"
+    """Preset name (informational)."""
+
+    def __post_init__(self) -> None:
+        for key in ("density", "k_n", "k_s", "dt_factor", "rest_time", "overlap_tol", "energy_tol"):
+            value = getattr(self, key)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise UserError(f"material parameter {key} must be a positive finite number, got {value!r}")
+        for key in ("mu", "rest_speed", "skin", "gravity"):
+            value = getattr(self, key)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise UserError(f"material parameter {key} must be a finite number >= 0, got {value!r}")
+        for key in ("e_n", "e_s"):
+            value = getattr(self, key)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and 0 < value <= 1):
+                raise UserError(f"restitution {key} must lie in (0, 1], got {value!r}")
+        ce = self.check_every
+        if not (isinstance(ce, int) and ce >= 2 and ce & (ce - 1) == 0):
+            raise UserError(f"check_every must be a power of two >= 2, got {ce!r}")
+
+    @property
+    def zeta_n(self) -> float:
+        """Normal damping ratio from e_n: -ln e / sqrt(pi^2 + ln^2 e) (linear spring-dashpot)."""
+        return damping_ratio(self.e_n)
+
+    @property
+    def zeta_s(self) -> float:
+        """Tangential damping ratio from e_s (same relation)."""
+        return damping_ratio(self.e_s)
+
+    def as_dict(self) -> dict:
+        """Plain dict of all fields (for result files)."""
+        return asdict(self)
+
+    def replace(self, **changes: object) -> Material:
+        """Copy with some fields changed (validated again)."""
+        return replace(self, **changes)  # type: ignore[arg-type]
+
+
+def damping_ratio(e: float) -> float:
+    """Damping ratio zeta of a linear spring-dashpot whose restitution coefficient is ``e``."""
+    if e >= 1.0:
+        return 0.0
+    le = math.log(e)
+    return -le / math.sqrt(math.pi**2 + le * le)
+
+
+PRESETS: dict[str, Material] = {
+    "paper": Material(name="paper"),
+    "fast": Material(k_n=1e9, k_s=1e9, dt_factor=0.3, name="fast"),
+}
+"""Named presets; use `get_preset` to get one."""
+
+
+def get_preset(name: str) -> Material:
+    """The preset called ``name`` ("paper" or "fast"); raises `UserError` for unknown names."""
+    if isinstance(name, Material):
+        return name
+    try:
+        return PRESETS[str(name).lower()]
+    except KeyError:
+        raise UserError(f"unknown preset {name!r}; choose one of: {', '.join(sorted(PRESETS))}") from None

@@ -1,0 +1,546 @@
+"""`Solver`: advances a `State` in time; stable dt, neighbour lists, rest and blow-up detection.
+
+``Solver.step(state_in, state_out, dt)`` is the only thing that advances time. ``Solver.run``
+advances a state in chunks of up to ``Material.check_every`` steps: each chunk is a fixed sequence
+of kernel launches (pair forces, wall forces, integration; then a monitor reduction) recorded
+once as a Warp graph (CPU graphs on "cpu", CUDA graphs on "cuda") and replayed, so Python does no
+per-step work. After each chunk the host reads ~10 numbers (the monitor) and decides:
+
+- blow-up -> `SimulationUnstable` (NaN or infinite values; a penetration deeper than
+  ``overlap_tol`` of the smaller grain's equivalent diameter; kinetic + gravitational energy above
+  its start value by more than ``energy_tol`` of max(initial kinetic energy, total weight * mean
+  equivalent diameter); a boundary point moving more than one level-set cell per step);
+- at rest -> stop (the fastest boundary point, |v| + |omega| r_bound, stayed below
+  ``rest_speed`` at every check for at least ``rest_time`` / dt steps);
+- neighbour-list rebuild: pairs are listed when their bounding circles come within a skin
+  (``skin`` * largest bounding radius); the list is rebuilt before any grain can have moved half
+  the skin, predicted as displacement so far + 2 v_max K dt + g (K dt)^2 for the next K steps
+  (speed may double in a collision; twice a free fall from rest);
+- the next chunk's length (a power of two) from that prediction.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import warp as wp
+
+from warpgrain.errors import UserError
+from warpgrain.sim import kernels as K
+from warpgrain.sim.model import Model
+from warpgrain.sim.state import ContactState, State
+
+
+class SimulationUnstable(UserError):
+    """The simulation blew up; no numbers from it should be used.
+
+    Attributes: ``step`` (int, steps into the run when detected), ``grain`` (int or None, the
+    grain index most concerned), ``cause`` (str), ``time`` (float, s).
+    """
+
+    def __init__(self, step: int, grain: int | None, cause: str, time: float = float("nan")) -> None:
+        self.step = int(step)
+        self.grain = None if grain is None else int(grain)
+        self.cause = cause
+        self.time = float(time)
+        where = f" at grain {self.grain}" if self.grain is not None else ""
+        super().__init__(
+            f"simulation unstable at step {self.step} (t = {self.time:.6g} s){where}: {cause}; "
+            "use a smaller dt (dt_factor) or a lower stiffness"
+        )
+
+
+@dataclass
+class RunReport:
+    """What a `Solver.run` did."""
+
+    steps: int
+    """Steps taken in this run."""
+    sim_time_s: float
+    """Simulated time of this run, s."""
+    wall_s: float
+    """Wall-clock time of this run, s."""
+    at_rest: bool
+    """True when the run stopped because the packing came to rest."""
+    stop_reason: str
+    """"rest", "t_max" or "max_steps"."""
+    dt: float
+    """Time step, s."""
+    steps_per_s: float
+    """steps / wall_s."""
+    node_checks: float
+    """Node-against-grain tests made (nodes that survived the chunk cull), incl. wall tests."""
+    node_checks_per_s: float
+    """node_checks / wall_s."""
+    ls_samples: float
+    """Bilinear level-set samples made (nodes inside the other grain's bounding circle)."""
+    contacts: int
+    """Grain-grain pairs in contact at the last step."""
+    contact_patches: float
+    """Contact patches (grain-grain and grain-wall) summed over all steps."""
+    pair_rebuilds: int
+    """Neighbour-list rebuilds during the run."""
+    max_speed: float
+    """Fastest boundary-point speed at the end, m/s."""
+    kinetic_energy: float
+    """Kinetic energy at the end, J per m depth."""
+
+    def as_dict(self) -> dict:
+        """Plain dict of the fields."""
+        return asdict(self)
+
+
+class _Sequence:
+    """A recorded sequence of kernel launches: a Warp graph where capture works, else launch
+    commands replayed with low overhead."""
+
+    def __init__(self, device: str, record: Callable[[], None], keep: tuple) -> None:
+        self.keep = keep  # arrays the sequence points at must outlive it
+        self.graph = None
+        self.cmds: list = []
+        try:
+            with wp.ScopedCapture(device=device) as cap:
+                record()
+            self.graph = cap.graph
+        except Exception as exc:  # report what failed to capture
+            self.graph = None
+            self.error = exc
+
+    def replay(self) -> None:
+        wp.capture_launch(self.graph)
+
+
+class Solver:
+    """Explicit LS-DEM time integration of a `Model`.
+
+    ``dt`` None -> `stable_dt`; an explicit dt (s) overrides it. After a run, ``steps_per_s`` and
+    ``node_checks_per_s`` of the last run are attributes too.
+    """
+
+    def __init__(self, model: Model, dt: float | None = None) -> None:
+        self.model = model
+        self.dt: float = float(dt) if dt is not None else self.stable_dt(model)
+        if not (math.isfinite(self.dt) and self.dt > 0):
+            raise UserError(f"dt must be a positive number of seconds, got {dt!r}")
+        p = model.params
+        self.rest_steps: int = int(math.ceil(p.rest_time / self.dt))
+        dev, F, V2 = model.device, model.k.F, model.k.V2
+        n = model.n_grains
+        self._force = wp.zeros(n, dtype=V2, device=dev)
+        self._torque = wp.zeros(n, dtype=F, device=dev)
+        self._overlap = wp.zeros(n, dtype=F, device=dev)
+        self._overlap_seen = wp.zeros(n, dtype=F, device=dev)
+        self._stats = wp.zeros(K.N_STATS, dtype=wp.float64, device=dev)
+        self._counters = wp.zeros(K.N_COUNTERS, dtype=wp.float64, device=dev)
+        self._grid: dict[str, wp.array] = {}
+        self._grid_cells = 0
+        self._seqs: dict = {}
+        self._seq_owner: tuple | None = None
+        self.skin: float = p.skin * float(model.radii.max())
+        """Neighbour-list skin, m."""
+        self.steps_per_s = float("nan")
+        self.node_checks_per_s = float("nan")
+        self.last_report: RunReport | None = None
+
+    # ------------------------------------------------------------------ time step
+    @staticmethod
+    def stable_dt(model: Model) -> float:
+        """dt_factor * sqrt(m_crit / max(k_n, k_s)), s.
+
+        m_crit (`Model.critical_mass`) = min over grain types of 1 / (2 (1/m + r_bound^2 / I)): the
+        effective mass of two such grains touching where a normal force has the largest lever arm.
+        Symplectic Euler is stable for omega dt < 2 with omega = sqrt(k / m_eff), so dt_factor is
+        the fraction of (half) that limit: 0.2 puts >= 15 steps into the shortest contact.
+        """
+        p = model.params
+        return p.dt_factor * math.sqrt(model.critical_mass / max(p.k_n, p.k_s))
+
+    # ------------------------------------------------------------------ kernels
+    def _launch_step(self, s_in: State, s_out: State, dt: float) -> None:
+        m = self.model
+        k = m.k
+        cs = s_in.contacts
+        b = cs.active
+        F = k.F
+        wp.launch(
+            k.pair_forces,
+            dim=cs.pair_i[b].shape[0],
+            inputs=[m.geometry, m.grains, m.law, s_in.positions, s_in.angles, s_in.velocities,
+                    s_in.omegas, cs.pair_i[b], cs.pair_j[b], cs.pair_count[b], cs.h_flags[b],
+                    cs.h_xi[b], cs.h_pt[b], F(dt), self._force, self._torque, self._overlap,
+                    self._counters],
+            device=m.device,
+        )
+        if m.n_walls:
+            wp.launch(
+                k.wall_forces,
+                dim=m.n_grains,
+                inputs=[m.geometry, m.grains, m.law, m.wall_point, m.wall_normal, s_in.positions,
+                        s_in.angles, s_in.velocities, s_in.omegas, cs.w_flags, cs.w_xi, cs.w_pt, F(dt),
+                        self._force, self._torque, self._overlap, self._counters],
+                device=m.device,
+            )
+        wp.launch(
+            k.integrate,
+            dim=m.n_grains,
+            inputs=[m.grains, m.gravity, s_in.positions, s_in.angles, s_in.velocities, s_in.omegas,
+                    self._force, self._torque, F(dt), s_out.positions, s_out.angles, s_out.velocities,
+                    s_out.omegas],
+            device=m.device,
+        )
+
+    def _launch_monitor(self, s: State) -> None:
+        m = self.model
+        wp.launch(m.k.reset_stats, dim=1, inputs=[self._stats], device=m.device)
+        wp.launch(
+            m.k.monitor,
+            dim=m.n_grains,
+            inputs=[m.grains, m.gravity, s.positions, s.velocities, s.omegas, s.contacts.x_ref,
+                    self._overlap, self._overlap_seen, self._stats],
+            device=m.device,
+        )
+
+    def _read_stats(self, s: State) -> np.ndarray:
+        self._launch_monitor(s)
+        return self._stats.numpy().copy()
+
+    # ------------------------------------------------------------------ broadphase
+    def _ensure_grid(self, n_cells: int) -> None:
+        dev = self.model.device
+        n = self.model.n_grains
+        if not self._grid:
+            self._grid["cell_of"] = wp.zeros(n, dtype=wp.int32, device=dev)
+            self._grid["sorted"] = wp.zeros(n, dtype=wp.int32, device=dev)
+        if n_cells > self._grid_cells:
+            cap = int(n_cells * 1.25) + 16
+            for key in ("cell_count", "cell_start", "cell_fill"):
+                self._grid[key] = wp.zeros(cap, dtype=wp.int32, device=dev)
+            self._grid_cells = cap
+
+    def build_pairs(self, state: State, skin: float | None = None) -> int:
+        """Rebuild ``state.contacts``' neighbour list from the current positions (keeping the
+        tangential history of pairs that stay listed). Returns the number of listed pairs."""
+        m = self.model
+        k = m.k
+        F, V2 = k.F, k.V2
+        cs = state.contacts
+        skin = self.skin if skin is None else float(skin)
+        n = m.n_grains
+        pos = state.positions.numpy().reshape(-1, 2)
+        if not np.all(np.isfinite(pos)):
+            bad = int(np.nonzero(~np.all(np.isfinite(pos), axis=1))[0][0])
+            raise SimulationUnstable(state.steps, bad, "non-finite position", state.time)
+        lo = pos.min(axis=0)
+        hi = pos.max(axis=0)
+        cell = 2.0 * float(m.radii.max()) + skin
+        span = np.maximum(hi - lo, 1e-9)
+        max_cells = 4 * n + 64
+        while (int(span[0] / cell) + 1) * (int(span[1] / cell) + 1) > max_cells:
+            cell *= 1.5
+        nx = int(span[0] / cell) + 1
+        ny = int(span[1] / cell) + 1
+        self._ensure_grid(nx * ny)
+        g = self._grid
+        dev = m.device
+        g["cell_count"].zero_()
+        g["cell_fill"].zero_()
+        origin = V2(float(lo[0]), float(lo[1]))
+        wp.launch(k.grid_assign, dim=n, inputs=[state.positions, origin, F(1.0 / cell), nx, ny, g["cell_of"],
+                                                g["cell_count"]], device=dev)
+        wp.utils.array_scan(g["cell_count"], g["cell_start"], inclusive=False)
+        wp.launch(k.grid_scatter, dim=n, inputs=[g["cell_of"], g["cell_start"], g["cell_fill"], g["sorted"]],
+                  device=dev)
+        nb = 1 - cs.active
+        common = [state.positions, m.grains.radius, F(skin), g["cell_of"], g["cell_start"], g["cell_count"],
+                  g["sorted"], nx, ny]
+        wp.launch(k.pair_count, dim=n, inputs=[*common, cs.counts[nb]], device=dev)
+        wp.utils.array_scan(cs.counts[nb], cs.offsets[nb], inclusive=False)
+        total = int(cs.offsets[nb].numpy()[-1] + cs.counts[nb].numpy()[-1])
+        if total > cs.pair_i[nb].shape[0]:
+            self._grow(cs, nb, total)
+        wp.launch(k.pair_fill, dim=n, inputs=[*common, cs.offsets[nb], cs.counts[nb], cs.pair_i[nb].shape[0],
+                                              cs.pair_i[nb], cs.pair_j[nb], cs.pair_count[nb]], device=dev)
+        a = cs.active
+        if cs.built:
+            wp.launch(k.remap_history, dim=cs.pair_i[nb].shape[0],
+                      inputs=[cs.pair_i[nb], cs.pair_j[nb], cs.pair_count[nb], cs.offsets[a], cs.counts[a],
+                              cs.pair_j[a], cs.h_flags[a], cs.h_xi[a], cs.h_pt[a], cs.h_flags[nb], cs.h_xi[nb],
+                              cs.h_pt[nb]], device=dev)
+        else:
+            cs.h_flags[nb].zero_()
+            cs.w_flags.zero_()
+        cs.active = nb
+        cs.n_pairs = total
+        cs.built = True
+        cs.builds += 1
+        wp.copy(cs.x_ref, state.positions)
+        return total
+
+    def _grow(self, cs: ContactState, b: int, total: int) -> None:
+        m = self.model
+        cap = int(total * 1.3) + 16
+        dev, F, V2 = m.device, m.k.F, m.k.V2
+        cs.pair_i[b] = wp.zeros(cap, dtype=wp.int32, device=dev)
+        cs.pair_j[b] = wp.zeros(cap, dtype=wp.int32, device=dev)
+        cs.h_flags[b] = wp.zeros(cap, dtype=wp.int32, device=dev)
+        cs.h_xi[b] = wp.zeros((cap, K.NS), dtype=F, device=dev)
+        cs.h_pt[b] = wp.zeros((cap, K.NS), dtype=V2, device=dev)
+        cs.capacity = max(cs.pair_i[0].shape[0], cs.pair_i[1].shape[0])
+        self._seqs.clear()  # recorded launches point at the old arrays
+
+    def _ensure_contacts(self, state: State) -> None:
+        cs = state.contacts
+        if not cs.built:
+            self.build_pairs(state)
+            return
+        st = self._read_stats(state)
+        self._check_finite(st, state)
+        if st[K.STAT_DISP] + 2.0 * st[K.STAT_VMAX] * self.dt + 1e-12 > 0.5 * self.skin:
+            self.build_pairs(state)
+
+    # ------------------------------------------------------------------ stepping
+    def step(self, state_in: State, state_out: State, dt: float | None = None) -> None:
+        """Advance one step from ``state_in`` to ``state_out`` (distinct states of this model).
+
+        The neighbour list is checked (and rebuilt if needed) first, which costs a host sync per
+        call; `run` avoids that by checking every few steps.
+        """
+        if state_out is state_in:
+            raise UserError("step needs two distinct states (state_in -> state_out)")
+        dt = self.dt if dt is None else float(dt)
+        state_out.contacts = state_in.contacts
+        self._ensure_contacts(state_in)
+        self._launch_step(state_in, state_out, dt)
+        state_out.time = state_in.time + dt
+        state_out.steps = state_in.steps + 1
+
+    def _sequence(self, state: State, twin: State, n_steps: int) -> _Sequence:
+        cs = state.contacts
+        owner = (id(state), id(twin), id(cs))
+        if owner != self._seq_owner:
+            self._seqs.clear()
+            self._seq_owner = owner
+        key = (n_steps, cs.active, cs.pair_i[cs.active].ptr)
+        seq = self._seqs.get(key)
+        if seq is None:
+            def record() -> None:
+                a, b = state, twin
+                for _ in range(n_steps):
+                    self._launch_step(a, b, self.dt)
+                    a, b = b, a
+                self._launch_monitor(a)
+
+            seq = _Sequence(self.model.device, record, keep=(state, twin, cs))
+            if seq.graph is None:
+                raise RuntimeError(f"Warp graph capture failed on this device: {seq.error}") from seq.error
+            self._seqs[key] = seq
+        return seq
+
+    def _twin(self, state: State) -> State:
+        twin = getattr(state, "_twin", None)
+        if twin is None or twin.model is not state.model:
+            twin = state.twin()
+            state._twin = twin  # type: ignore[attr-defined]
+        twin.contacts = state.contacts
+        return twin
+
+    def _check_finite(self, st: np.ndarray, state: State) -> None:
+        if st[K.STAT_NAN] > 0:
+            snap = state.numpy()
+            bad = ~(np.all(np.isfinite(snap["positions"]), axis=1) & np.all(np.isfinite(snap["velocities"]), axis=1)
+                    & np.isfinite(snap["omegas"]) & np.isfinite(snap["angles"]))
+            grain = int(np.nonzero(bad)[0][0]) if bad.any() else None
+            raise SimulationUnstable(state.steps, grain, "NaN or infinite position or velocity", state.time)
+
+    def _check(self, st: np.ndarray, state: State, e0: float, e_scale: float, steps: int) -> None:
+        p = self.model.params
+        self._check_finite(st, state)
+        if st[K.STAT_OVERLAP] > p.overlap_tol:
+            seen = self._overlap_seen.numpy()
+            grain = int(np.argmax(seen))
+            raise SimulationUnstable(
+                steps, grain,
+                f"overlap {st[K.STAT_OVERLAP]:.3g} of a grain diameter (limit overlap_tol = {p.overlap_tol})",
+                state.time)
+        h_min = float(self.model.type_ls_spacing.min())
+        if st[K.STAT_VMAX] * self.dt > h_min:
+            grain = self._fastest(state)
+            raise SimulationUnstable(
+                steps, grain,
+                f"a boundary point moves {st[K.STAT_VMAX] * self.dt:.3g} m per step, more than a level-set "
+                f"cell ({h_min:.3g} m)", state.time)
+        e = st[K.STAT_KE] + st[K.STAT_PE]
+        if e - e0 > p.energy_tol * e_scale:
+            raise SimulationUnstable(
+                steps, self._fastest(state),
+                f"energy grew by {(e - e0) / e_scale:.3g} of its scale (limit energy_tol = {p.energy_tol})",
+                state.time)
+
+    def _fastest(self, state: State) -> int:
+        snap = state.numpy()
+        speed = np.hypot(*snap["velocities"].T) + np.abs(snap["omegas"]) * self.model.radii
+        return int(np.argmax(np.nan_to_num(speed, nan=np.inf)))
+
+    def run(
+        self,
+        state: State,
+        t_max: float | None = None,
+        max_steps: int | None = None,
+        until_rest: bool = True,
+        callback: Callable[[State, int, float], None] | None = None,
+        callback_every: int | None = None,
+    ) -> RunReport:
+        """Advance ``state`` in place until at rest (if ``until_rest``), for ``t_max`` s of simulated
+        time or ``max_steps`` steps, whichever comes first. ``callback(state, step, t)`` is called
+        every ``callback_every`` steps (step counted from the start of this run, t = state.time).
+
+        Raises `SimulationUnstable` on blow-up (never returns numbers from a blown-up run).
+        """
+        m = self.model
+        p = m.params
+        if t_max is None and max_steps is None and not until_rest:
+            raise UserError("run needs a stop: t_max, max_steps or until_rest=True")
+        limit = math.inf
+        if max_steps is not None:
+            limit = int(max_steps)
+        if t_max is not None:
+            if not (math.isfinite(t_max) and t_max >= 0):
+                raise UserError(f"t_max must be a non-negative number of seconds, got {t_max!r}")
+            limit = min(limit, int(math.ceil(t_max / self.dt - 1e-9)))
+        if callback is not None and not callback_every:
+            callback_every = p.check_every
+        if callback_every is not None and int(callback_every) < 1:
+            raise UserError(f"callback_every must be >= 1, got {callback_every!r}")
+
+        t_wall = time.perf_counter()
+        twin = self._twin(state)
+        if not state.contacts.built:
+            self.build_pairs(state)
+        builds0 = state.contacts.builds
+        self._counters.zero_()
+        st = self._read_stats(state)
+        self._check_finite(st, state)
+        e0 = st[K.STAT_KE] + st[K.STAT_PE]
+        d_mean = float(np.mean(m.type_d_eq[m.type_of_grain]))
+        e_scale = max(st[K.STAT_KE], float(m.masses.sum()) * p.gravity * d_mean, 1e-300)
+
+        done = 0
+        rest_acc = -1  # steps since the first of the consecutive checks below rest_speed
+        at_rest = False
+        stop = "max_steps" if max_steps is not None else "t_max"
+        g_dt = p.gravity * self.dt
+        half_skin = 0.5 * self.skin
+        while done < limit:
+            want = p.check_every
+            want = min(want, limit - done)
+            if callback is not None:
+                want = min(want, callback_every - done % callback_every)
+
+            def margin(n: int, st: np.ndarray = st) -> float:
+                # 2 v t: speed may double in collisions; g t^2: twice a free fall from rest
+                return (2.0 * st[K.STAT_VMAX] + g_dt * n) * n * self.dt
+
+            n_steps = 1 << int(math.floor(math.log2(want)))
+            if st[K.STAT_DISP] + margin(min(n_steps, 2)) > half_skin:
+                self.build_pairs(state)
+                st[K.STAT_DISP] = 0.0
+            while n_steps > 1 and st[K.STAT_DISP] + margin(n_steps) > half_skin:
+                n_steps //= 2
+            if n_steps == 1 and margin(1) > half_skin:
+                raise SimulationUnstable(state.steps, self._fastest(state),
+                                         f"grains move more than a quarter of the neighbour skin ({self.skin:.3g} m) "
+                                         "per step", state.time)
+            if n_steps == 1:
+                self._launch_step(state, twin, self.dt)
+                for a, b in ((state.positions, twin.positions), (state.angles, twin.angles),
+                             (state.velocities, twin.velocities), (state.omegas, twin.omegas)):
+                    wp.copy(a, b)
+                st = self._read_stats(state)
+            else:
+                self._sequence(state, twin, n_steps).replay()
+                st = self._stats.numpy().copy()
+            done += n_steps
+            state.steps += n_steps
+            state.time += n_steps * self.dt
+            self._check(st, state, e0, e_scale, done)
+            if until_rest:
+                if st[K.STAT_VMAX] < p.rest_speed:
+                    rest_acc = 0 if rest_acc < 0 else rest_acc + n_steps
+                    if rest_acc >= self.rest_steps:
+                        at_rest = True
+                        stop = "rest"
+                else:
+                    rest_acc = -1
+            if callback is not None and done % callback_every == 0:
+                callback(state, done, state.time)
+            if at_rest:
+                break
+
+        wall = time.perf_counter() - t_wall
+        cnt = self._counters.numpy()
+        cs = state.contacts
+        flags = cs.h_flags[cs.active].numpy()[: cs.n_pairs]
+        report = RunReport(
+            steps=done,
+            sim_time_s=done * self.dt,
+            wall_s=wall,
+            at_rest=at_rest,
+            stop_reason=stop,
+            dt=self.dt,
+            steps_per_s=done / wall if wall > 0 else float("nan"),
+            node_checks=float(cnt[K.COUNT_TESTS]),
+            node_checks_per_s=float(cnt[K.COUNT_TESTS]) / wall if wall > 0 else float("nan"),
+            ls_samples=float(cnt[K.COUNT_SAMPLES]),
+            contacts=int(np.count_nonzero(flags)),
+            contact_patches=float(cnt[K.COUNT_CONTACTS]),
+            pair_rebuilds=cs.builds - builds0,
+            max_speed=float(st[K.STAT_VMAX]),
+            kinetic_energy=float(st[K.STAT_KE]),
+        )
+        self.steps_per_s = report.steps_per_s
+        self.node_checks_per_s = report.node_checks_per_s
+        self.last_report = report
+        return report
+
+    # ------------------------------------------------------------------ queries
+    def contact_pairs(self, state: State) -> np.ndarray:
+        """(m, 2) int64: distinct grain pairs (i < j) whose shapes overlap in ``state`` now."""
+        m = self.model
+        scratch = State(m, state.positions, state.angles, state.velocities, state.omegas,
+                        ContactState(m, capacity=state.contacts.capacity))
+        self.build_pairs(scratch, skin=0.0)
+        cs = scratch.contacts
+        b = cs.active
+        dev, F, V2 = m.device, m.k.F, m.k.V2
+        n = m.n_grains
+        force = wp.zeros(n, dtype=V2, device=dev)
+        torque = wp.zeros(n, dtype=F, device=dev)
+        overlap = wp.zeros(n, dtype=F, device=dev)
+        counters = wp.zeros(K.N_COUNTERS, dtype=wp.float64, device=dev)
+        wp.launch(
+            m.k.pair_forces,
+            dim=cs.pair_i[b].shape[0],
+            inputs=[m.geometry, m.grains, m.law, state.positions, state.angles, state.velocities, state.omegas,
+                    cs.pair_i[b], cs.pair_j[b], cs.pair_count[b], cs.h_flags[b], cs.h_xi[b], cs.h_pt[b],
+                    F(0.0), force, torque, overlap, counters],
+            device=dev,
+        )
+        k = cs.n_pairs
+        flags = cs.h_flags[b].numpy()[:k]
+        sel = flags != 0
+        pairs = np.stack([cs.pair_i[b].numpy()[:k][sel], cs.pair_j[b].numpy()[:k][sel]], axis=1)
+        return pairs.astype(np.int64)
+
+    def energy(self, state: State) -> dict[str, float]:
+        """Kinetic (translational + rotational) and gravitational energy, J per m depth; the
+        gravitational zero is y = 0."""
+        snap = state.numpy()
+        m = self.model
+        v2 = np.sum(snap["velocities"] ** 2, axis=1)
+        ke = 0.5 * float(np.sum(m.masses * v2 + m.inertias * snap["omegas"] ** 2))
+        pe = float(np.sum(m.masses * m.params.gravity * snap["positions"][:, 1]))
+        return {"kinetic": ke, "potential": pe, "total": ke + pe}

@@ -1,0 +1,172 @@
+"""`State`: everything that changes with time (poses, velocities, contact history).
+
+The contact history lives in a `ContactState` that the two states a solver alternates between
+share: a DEM needs the history of one time level only, so it is advanced in place by each step
+(each pair's thread owns its slots, so this is race-free). `State.copy()` deep-copies it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+from warpgrain.errors import UserError
+from warpgrain.sim import kernels as K
+
+
+class ContactState:
+    """Neighbour (pair) list and tangential contact history, double-buffered for rebuilds.
+
+    Buffer ``active`` (0 or 1) is the live one; a rebuild writes the other and flips ``active``.
+    Per buffer b (capacity P pairs, n grains):
+
+    - ``pair_i[b]``, ``pair_j[b]``: (P,) int32, grain indices, i < j, sorted by i.
+    - ``pair_count[b]``: (1,) int32, number of valid pairs.
+    - ``offsets[b]``, ``counts[b]``: (n,) int32, pairs of grain i are offsets[i] .. + counts[i].
+    - ``h_flags[b]``: (P,) int32, bit s set = history slot s in use.
+    - ``h_xi[b]``: (P, NS) float, m: tangential spring elongation of each slot.
+    - ``h_pt[b]``: (P, NS) vec2, m: contact point of each slot in grain i's body frame.
+
+    Not double-buffered (indexed by grain and wall, never remapped):
+    ``w_flags`` (n * W,) int32, ``w_xi`` (n * W, NS) m, ``w_pt`` (n * W, NS) vec2 m (body frame).
+    ``x_ref``: (n,) vec2 m, positions at the last build (for the skin rule).
+    """
+
+    def __init__(self, model, capacity: int | None = None) -> None:
+        self.model = model
+        n = model.n_grains
+        dev = model.device
+        F, V2 = model.k.F, model.k.V2
+        if capacity is None:
+            capacity = self.estimate_capacity(model)
+        self.capacity = int(max(capacity, 16))
+        self.active = 0
+        self.n_pairs = 0
+        self.built = False
+        self.builds = 0
+        self.pair_i = [wp.zeros(self.capacity, dtype=wp.int32, device=dev) for _ in range(2)]
+        self.pair_j = [wp.zeros(self.capacity, dtype=wp.int32, device=dev) for _ in range(2)]
+        self.pair_count = [wp.zeros(1, dtype=wp.int32, device=dev) for _ in range(2)]
+        self.offsets = [wp.zeros(n, dtype=wp.int32, device=dev) for _ in range(2)]
+        self.counts = [wp.zeros(n, dtype=wp.int32, device=dev) for _ in range(2)]
+        self.h_flags = [wp.zeros(self.capacity, dtype=wp.int32, device=dev) for _ in range(2)]
+        self.h_xi = [wp.zeros((self.capacity, K.NS), dtype=F, device=dev) for _ in range(2)]
+        self.h_pt = [wp.zeros((self.capacity, K.NS), dtype=V2, device=dev) for _ in range(2)]
+        nw = max(model.n_walls, 1)
+        self.w_flags = wp.zeros(n * nw, dtype=wp.int32, device=dev)
+        self.w_xi = wp.zeros((n * nw, K.NS), dtype=F, device=dev)
+        self.w_pt = wp.zeros((n * nw, K.NS), dtype=V2, device=dev)
+        self.x_ref = wp.zeros(n, dtype=V2, device=dev)
+
+    @staticmethod
+    def estimate_capacity(model) -> int:
+        """Pairs the list can hold: for each grain, the neighbours whose centres fit in a circle of
+        radius 2 r_max + skin at packing fraction 1, halved (i < j), plus a margin."""
+        r_max = float(model.radii.max())
+        skin = model.params.skin * r_max
+        a_min = min(g.area for g in model.grain_types)
+        per_grain = np.pi * (2 * r_max + skin) ** 2 / a_min / 2.0
+        n = model.n_grains
+        return int(min(n * (n - 1) // 2 + 1, np.ceil(n * min(per_grain, n) * 1.2) + 16))
+
+    def copy(self) -> ContactState:
+        """Deep copy (same capacity, same live buffer)."""
+        c = ContactState.__new__(ContactState)
+        c.__dict__.update(self.__dict__)
+        for key in ("pair_i", "pair_j", "pair_count", "offsets", "counts", "h_flags", "h_xi", "h_pt"):
+            setattr(c, key, [wp.clone(a) for a in getattr(self, key)])
+        for key in ("w_flags", "w_xi", "w_pt", "x_ref"):
+            setattr(c, key, wp.clone(getattr(self, key)))
+        return c
+
+
+class State:
+    """Time-varying part of a simulation (n grains), arrays on the model's device and dtype.
+
+    - ``positions``: (n,) vec2, m, centroid positions.
+    - ``angles``: (n,) float, rad, rotation of each grain from its type's local frame.
+    - ``velocities``: (n,) vec2, m/s, centroid velocities.
+    - ``omegas``: (n,) float, rad/s, angular velocities (counter-clockwise positive).
+    - ``contacts``: `ContactState` (neighbour list and tangential history), shared with the twin
+      state a solver alternates with.
+    - ``time``: float, s, simulated time; ``steps``: int, steps taken (host-side bookkeeping).
+    """
+
+    def __init__(self, model, positions: wp.array, angles: wp.array, velocities: wp.array,
+                 omegas: wp.array, contacts: ContactState | None = None) -> None:
+        self.model = model
+        self.positions = positions
+        self.angles = angles
+        self.velocities = velocities
+        self.omegas = omegas
+        self.contacts = contacts if contacts is not None else ContactState(model)
+        self.time = 0.0
+        self.steps = 0
+
+    @classmethod
+    def from_numpy(cls, model, positions, angles=None, velocities=None, omegas=None) -> State:
+        """Build from numpy-like arrays: positions (n, 2) m, angles (n,) rad, velocities (n, 2)
+        m/s, omegas (n,) rad/s; missing ones are zero."""
+        n = model.n_grains
+        f = model.np_float
+
+        def arr(a, shape, name):
+            if a is None:
+                return np.zeros(shape, dtype=f)
+            a = np.asarray(a, dtype=np.float64)
+            if a.shape != shape:
+                raise UserError(f"{name} must have shape {shape}, got {a.shape}")
+            if not np.all(np.isfinite(a)):
+                raise UserError(f"{name} contains NaN or infinite values")
+            return a.astype(f)
+
+        dev, F, V2 = model.device, model.k.F, model.k.V2
+        return cls(
+            model,
+            wp.array(arr(positions, (n, 2), "positions"), dtype=V2, device=dev),
+            wp.array(arr(angles, (n,), "angles"), dtype=F, device=dev),
+            wp.array(arr(velocities, (n, 2), "velocities"), dtype=V2, device=dev),
+            wp.array(arr(omegas, (n,), "omegas"), dtype=F, device=dev),
+        )
+
+    def twin(self) -> State:
+        """A second state with its own pose/velocity arrays sharing this state's contacts
+        (what a solver writes the next step into)."""
+        dev = self.model.device
+        t = State(
+            self.model,
+            wp.empty_like(self.positions, device=dev),
+            wp.empty_like(self.angles, device=dev),
+            wp.empty_like(self.velocities, device=dev),
+            wp.empty_like(self.omegas, device=dev),
+            self.contacts,
+        )
+        return t
+
+    def copy(self) -> State:
+        """Deep copy, including the contact history."""
+        s = State(self.model, wp.clone(self.positions), wp.clone(self.angles), wp.clone(self.velocities),
+                  wp.clone(self.omegas), self.contacts.copy())
+        s.time = self.time
+        s.steps = self.steps
+        return s
+
+    def assign(self, other: State) -> None:
+        """Copy poses and velocities of ``other`` into this state's arrays (same model)."""
+        wp.copy(self.positions, other.positions)
+        wp.copy(self.angles, other.angles)
+        wp.copy(self.velocities, other.velocities)
+        wp.copy(self.omegas, other.omegas)
+        self.contacts = other.contacts
+        self.time = other.time
+        self.steps = other.steps
+
+    def numpy(self) -> dict[str, np.ndarray]:
+        """float64 numpy copies: positions (n, 2) m, angles (n,) rad, velocities (n, 2) m/s,
+        omegas (n,) rad/s."""
+        return {
+            "positions": self.positions.numpy().astype(np.float64).reshape(-1, 2),
+            "angles": self.angles.numpy().astype(np.float64),
+            "velocities": self.velocities.numpy().astype(np.float64).reshape(-1, 2),
+            "omegas": self.omegas.numpy().astype(np.float64),
+        }
