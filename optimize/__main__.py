@@ -27,9 +27,20 @@ DEFAULT_PRESET = "fast"
 """Simulation preset of the default run (the paper's parameters: ``paper``)."""
 DEFAULT_BUDGET = 20
 """Evaluations of the default search."""
+DEFAULT_T_MAX = 30.0
+"""Simulated seconds at most per pour of the default run: the default scenes settle in 15-25 s,
+and the cap bounds the cost of a pour whose rest detection never fires (it is measured anyway,
+with ``at_rest`` false)."""
 DEFAULT_WORKERS = 2
 """Parallel evaluations of the default run (one per core of a 2-core laptop)."""
-PRESETS = ("paper", "fast")
+
+
+def _presets() -> tuple[str, ...]:
+    try:
+        from warpgrain.sim.presets import PRESETS
+    except ImportError:
+        return ("paper", "fast")
+    return tuple(PRESETS)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -75,6 +86,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--bounds", default="-4,4,-4,4", help="z3_lo,z3_hi,z4_lo,z4_hi inside [-4, 4] (default -4,4,-4,4)"
+    )
+    p.add_argument(
+        "--t-max",
+        type=float,
+        default=DEFAULT_T_MAX,
+        help=f"simulated seconds at most per pour; it stops earlier at rest (default {DEFAULT_T_MAX:g})",
     )
     p.add_argument(
         "--scheduler", default=None, help="Dask scheduler address tcp://host:port (default: local processes)"
@@ -123,8 +140,10 @@ def run(argv: list[str] | None = None) -> dict[str, Any]:
     _positive("--n", args.n)
     _positive("--workers", args.workers)
     batch = _positive("--batch", args.batch) if args.batch is not None else args.workers
-    if args.preset not in PRESETS:
-        raise UserError(f"unknown --preset {args.preset!r}; choose one of {', '.join(PRESETS)}")
+    if args.preset not in _presets():
+        raise UserError(f"unknown --preset {args.preset!r}; choose one of {', '.join(_presets())}")
+    if args.t_max is not None and not (math.isfinite(args.t_max) and args.t_max > 0):
+        raise UserError(f"--t-max must be a positive number of seconds, got {args.t_max}")
     bounds = parse_bounds(args.bounds)
     if args.vae is not None and not os.path.isfile(args.vae):
         raise UserError(f"VAE bundle not found: {args.vae}")
@@ -135,7 +154,12 @@ def run(argv: list[str] | None = None) -> dict[str, Any]:
         evaluator: Any = FunctionEvaluator()
     else:
         evaluator = PackingEvaluator(
-            n=args.n, preset=args.preset, seed=args.seed, device=args.device, vae_path=args.vae
+            n=args.n,
+            preset=args.preset,
+            seed=args.seed,
+            device=args.device,
+            vae_path=args.vae,
+            t_max=args.t_max,
         )
         _check_vae(args.vae)
     store = None
@@ -202,6 +226,12 @@ def _fmt(v: Any) -> str:
 def _report(result: dict[str, Any], out: str) -> None:
     paths = result["paths"]
     best = result.get("best")
+    ev = result.get("evaluator", {})
+    if ev.get("kind") == "vae-pluviation":
+        print(
+            f"scene: {ev['n']} grains, preset {ev['preset']}, seed {ev['seed']}, box {ev['box'][0]:g} x "
+            f"{ev['box'][1]:g} m, RVE diameter {ev['rve_diameter']:g} m"
+        )
     print(
         f"{result['mode']}: {result['evaluations']} evaluations ({result['n_simulated']} run now, "
         f"{result['n_cached']} from the store, {result['n_invalid']} invalid) in {result['wall_s']:.0f} s"

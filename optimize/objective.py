@@ -23,6 +23,7 @@ import math
 import os
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any, Protocol
 
 import numpy as np
@@ -140,47 +141,84 @@ def weights_id(path: str | None) -> str:
     return _ID_CACHE[key]
 
 
+VAE_RVE_DIAMETER = 50.0
+"""RVE circle diameter of the paper's measurements, m (DESIGN.md)."""
+MIN_BOX_WIDTH = 12.0
+"""Narrowest box `scene_for` gives, m: two places of the 6 m gas-state grid per row."""
+
+
+def scene_for(n: int) -> tuple[tuple[float, float], float]:
+    """Box (width, height) m and RVE diameter m for a pour of ``n`` grains.
+
+    At n = 1800 this is the paper's VAE scene: a 64 m x 402 m box and a 50 m RVE. Fewer grains get
+    the same scene narrowed by sqrt(n / 1800) (width and RVE; the height stays, the top is open),
+    so the settled pile keeps the paper's depth-to-width ratio and the RVE stays inside the bulk
+    instead of measuring a thin layer on the floor. Never narrower than `MIN_BOX_WIDTH`.
+    """
+    f = math.sqrt(min(int(n), VAE_N_GRAINS) / VAE_N_GRAINS)
+    width = max(MIN_BOX_WIDTH, VAE_BOX[0] * f)
+    return (round(width, 6), VAE_BOX[1]), round(VAE_RVE_DIAMETER * width / VAE_BOX[0], 6)
+
+
 @dataclass(frozen=True)
 class PackingEvaluator:
     """Decode -> Grain -> pluviation of ``n`` identical grains -> phi, Z (the paper's VAE setup).
 
-    ``box`` is (width, height) in m; the paper uses 64 x 402 with n = 1800 and the ``paper`` preset.
-    Every shape is poured with the same ``seed`` (common random numbers: differences between points
-    come from the shape, not from the initial gas state).
+    ``box`` (width, height) m and ``rve_diameter`` m default to `scene_for(n)`: the paper's 64 x 402
+    box and 50 m RVE at n = 1800, proportionally narrower for fewer grains. Every shape is poured
+    with the same ``seed`` (common random numbers: differences between points come from the shape,
+    not from the initial gas state).
     """
 
     n: int = VAE_N_GRAINS
     preset: str = "paper"
     seed: int = 0
     device: str = "cpu"
-    box: tuple[float, float] = VAE_BOX
+    box: tuple[float, float] | None = None
+    rve_diameter: float | None = None
     vae_path: str | None = None
+    t_max: float | None = None
+    """Simulated seconds at most per pour (default run_pluviation's 60 s); small values make
+    tiny test scenes fast (the pour may then stop before it is at rest: ``at_rest`` False)."""
+
+    @property
+    def scene(self) -> tuple[tuple[float, float], float]:
+        """(box (width, height) m, RVE diameter m) actually used."""
+        box, rve = scene_for(self.n)
+        return (tuple(self.box) if self.box is not None else box), (  # type: ignore[return-value]
+            float(self.rve_diameter) if self.rve_diameter is not None else rve
+        )
 
     def config(self) -> dict[str, Any]:
+        box, rve = self.scene
         return {
             "kind": "vae-pluviation",
             "n": int(self.n),
             "preset": self.preset,
             "seed": int(self.seed),
-            "box": [float(self.box[0]), float(self.box[1])],
+            "box": [float(box[0]), float(box[1])],
+            "rve_diameter": float(rve),
             "vae": weights_id(self.vae_path),
+            **({"t_max": float(self.t_max)} if self.t_max is not None else {}),
         }
 
     def __call__(self, z: np.ndarray, record_path: str | None = None) -> dict[str, Any]:
         grain = decode_point(z, self.vae_path)  # ShapeError for a broken decode
         from warpgrain.measure.run import run_pluviation
-
         from warpgrain.sim import Box
 
+        box, rve = self.scene
         out = run_pluviation(
             [grain],
             n=int(self.n),
             preset=self.preset,
             seed=int(self.seed),
             device=self.device,
-            box=Box(float(self.box[0]), float(self.box[1])),
+            box=Box(float(box[0]), float(box[1])),
             record_path=record_path,
             progress=False,
+            rve_diameter=float(rve),
+            **({"t_max": float(self.t_max)} if self.t_max is not None else {}),
         )
         metrics = {k: _jsonable(v) for k, v in out.items() if _is_scalar(v)}
         metrics["phi"] = float(out["phi"])
@@ -260,6 +298,20 @@ class FunctionEvaluator:
         return {"phi": float(self.phi_fn(z)), "Z": float(self.Z_fn(z))}
 
 
+def fill_nan_nearest(values: np.ndarray) -> np.ndarray:
+    """Copy of a 2D array (n4, n3) with each NaN replaced by the nearest finite cell's value."""
+    from scipy.ndimage import distance_transform_edt
+
+    v = np.array(values, dtype=np.float64)
+    bad = ~np.isfinite(v)
+    if bad.all():
+        raise UserError("the grid has no valid value to interpolate")
+    if bad.any():
+        idx = distance_transform_edt(bad, return_distances=False, return_indices=True)
+        v = v[tuple(idx)]
+    return v
+
+
 @dataclass(frozen=True)
 class GridSurfaceEvaluator:
     """Stand-in evaluator: ``phi`` and ``Z`` interpolated (bicubic spline) from a measured grid.
@@ -283,26 +335,17 @@ class GridSurfaceEvaluator:
         digest = hashlib.sha256(json.dumps([self.z3, self.z4, self.phi, self.Z]).encode()).hexdigest()[:16]
         return {"kind": "grid-surface", "name": self.name, "grid": digest}
 
+    @cached_property
     def _splines(self) -> tuple[Any, Any]:
-        cached = _SPLINES.get(id(self))
-        if cached is None or cached[0] is not self:
-            from scipy.interpolate import RectBivariateSpline
+        from scipy.interpolate import RectBivariateSpline
 
-            from warpgrain.plots import _fill_nan_nearest
-
-            z3, z4 = np.asarray(self.z3), np.asarray(self.z4)
-            fits = tuple(
-                RectBivariateSpline(z4, z3, _fill_nan_nearest(np.asarray(m, dtype=np.float64)), kx=3, ky=3)
-                for m in (self.phi, self.Z)
-            )
-            cached = (self, *fits)
-            _SPLINES[id(self)] = cached
-        return cached[1], cached[2]
+        z3, z4 = np.asarray(self.z3), np.asarray(self.z4)
+        return tuple(
+            RectBivariateSpline(z4, z3, fill_nan_nearest(np.asarray(m, dtype=np.float64)), kx=3, ky=3)
+            for m in (self.phi, self.Z)
+        )
 
     def __call__(self, z: np.ndarray, record_path: str | None = None) -> dict[str, Any]:
-        sp, sz = self._splines()
+        sp, sz = self._splines
         z = np.asarray(z, dtype=np.float64)
         return {"phi": float(sp(z[1], z[0])[0, 0]), "Z": float(sz(z[1], z[0])[0, 0])}
-
-
-_SPLINES: dict[int, tuple[Any, ...]] = {}

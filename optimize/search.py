@@ -250,11 +250,18 @@ def run_search(
         if own_store:
             store.close()
         torch.set_num_threads(threads)
-    result = _write_result(
-        out_dir, cfg, history, records, runner, t0, finished=True, recorder=recorder, model=model
+    return _write_result(
+        out_dir,
+        cfg,
+        history,
+        records,
+        runner,
+        t0,
+        finished=True,
+        recorder=recorder,
+        model=model,
+        extra={"n_replayed": state.replayed},
     )
-    result["n_replayed"] = state.replayed
-    return result
 
 
 def _fit(history: list[dict[str, Any]], bounds: np.ndarray, seed: int) -> Any:

@@ -62,7 +62,7 @@ def test_easy_targets_converge_within_tolerance(easy_results):
 def test_report_descriptors_equal_describe_of_returned_grain(easy_results):
     for _, (grain, rep) in zip(EASY, easy_results, strict=True):
         d = describe(grain)
-        assert (rep.R, rep.C, rep.A) == (d["R"], d["C"], d["A"])
+        assert (d["R"], d["C"], d["A"]) == (rep.R, rep.C, rep.A)
 
 
 def test_grain_meta_control_points_redraw_the_grain(easy_results):
@@ -104,9 +104,10 @@ def test_start_shape_is_the_papers_ellipse():
 def _shapes() -> dict[str, np.ndarray]:
     r0 = math.sqrt(300.0 / math.pi)
     disk = _polar(np.full(8, r0), ANG)
-    # A spike: one control point three times further out than the others; its tip's radius of
-    # curvature is about 0.03 r_max.
-    spike = _at_area(_polar([3.0, 1, 1, 1, 1, 1, 1, 1], ANG))
+    # A spike: one control point 2.2 times further out than the others, its neighbours drawn
+    # towards it; the tip's radius of curvature is about 0.03 r_max, the spike too wide to be a
+    # bottleneck (a thin finger is one).
+    spike = _at_area(_polar([2.2, 1, 1, 1, 1, 1, 1, 1], ANG + 0.2 * np.array([0, -1, 0, 0, 0, 0, 0, 1])))
     # Swapping two neighbouring points makes the spline cross itself.
     crossed = disk[[0, 2, 1, 3, 4, 5, 6, 7]]
     # A peanut whose waist (about 5.6 wide at area 300) is narrower than the bottleneck distance 7.
@@ -241,7 +242,20 @@ def test_unreachable_target_returns_not_converged_quickly():
         assert rep.cost >= TOL
         assert rep.generations == 8
         assert grain.area == pytest.approx(6.0)
-        assert (rep.R, rep.C, rep.A) == tuple(describe(grain)[k] for k in "RCA")
+        assert tuple(describe(grain)[k] for k in "RCA") == (rep.R, rep.C, rep.A)
+
+
+def test_degenerate_individual_gets_invalid_cost_without_raising():
+    from warpgrain.clone.ga import INVALID_COST, Individual, _clone, _evaluate
+
+    p = CloneParams()
+    good = Individual(start_ellipse(0.5, p))
+    collapsed = _clone(good)
+    collapsed[:, 0] = 0.0  # every point at the origin: no area
+    del good.fitness.values
+    assert _evaluate([good, collapsed], (0.5, 1.0, 0.5), p) == 2
+    assert collapsed.fitness.values[0] == INVALID_COST
+    assert good.fitness.values[0] < 1.0
 
 
 def test_report_is_json_ready(easy_results):

@@ -18,7 +18,9 @@ from warpgrain.clone.library import (
     LibraryStore,
     build_grid_library,
     build_training_library,
+    feasible_grid_points,
     library_summary,
+    nearest_grid_point,
     task_seed,
 )
 from warpgrain.errors import UserError
@@ -169,6 +171,28 @@ def test_training_set_builds_until_n_converged_and_resumes(tmp_path):
     n_rows = len(recs)
     build_training_library(path, n=2, workers=1, params=p)  # already complete: nothing new
     assert len(load_library(path, include_failed=True)) == n_rows
+
+
+def test_training_set_skips_targets_outside_the_feasible_grid_points(tmp_path, full_build):
+    path_grid, _ = full_build
+    feasible = feasible_grid_points(path_grid)
+    assert feasible == sorted(EASY_PTS)
+    path = tmp_path / "train_feasible.sqlite"
+    summary = build_training_library(path, n=1, workers=1, params=CloneParams(max_generations=40),
+                                     feasible=feasible)
+    recs = load_library(path, include_failed=True)
+    ran = [r for r in recs if r.status != "skipped"]
+    assert ran and summary["converged"] == 1
+    for r in recs:
+        assert (nearest_grid_point(r.target) in feasible) == (r.status != "skipped")
+    with pytest.raises(UserError, match="feasible_points"):
+        build_training_library(path, n=1, workers=1, params=CloneParams(max_generations=40), feasible=None)
+
+
+def test_nearest_grid_point():
+    assert nearest_grid_point((0.2, 0.7, 0.2)) == 0
+    assert nearest_grid_point((0.96, 0.99, 0.96)) == len(GRID) - 1
+    assert GRID[nearest_grid_point((0.54, 0.86, 0.26))] == (0.5, 0.9, 0.3)
 
 
 def test_missing_or_foreign_file_is_a_user_error(tmp_path):

@@ -27,6 +27,8 @@ from optimize.__main__ import main
         (["--workers", "0"], "--workers must be an integer >= 1"),
         (["--batch", "0"], "--batch must be an integer >= 1"),
         (["--mode", "random"], "unknown --mode 'random'"),
+        (["--t-max", "nan"], "--t-max must be a positive number"),
+        (["--seed", "1.5"], "invalid int value"),
         (["--preset", "slow"], "unknown --preset 'slow'"),
         (["--weights", "/nonexistent/vae.pt"], "VAE bundle not found"),
         (["--frobnicate"], "unrecognized arguments: --frobnicate"),

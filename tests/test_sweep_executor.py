@@ -25,7 +25,6 @@ from warpgrain.sweep import (
     ResultKey,
     ResultStore,
     Task,
-    WorkerDiedError,
     config_hash,
     make_executor,
     run_tasks,
@@ -52,6 +51,10 @@ def cheap_task(payload: dict) -> dict:
     if payload.get("sleep"):
         time.sleep(payload["sleep"])
     marker = payload.get("kill_once")
+    if marker or payload.get("always_kill"):
+        # Die mid-task, not the instant a fresh worker gets its first task: a Dask nanny does
+        # not restart a worker that dies before it finished starting (distributed 2026.11).
+        time.sleep(0.5)
     if marker:
         try:
             os.close(os.open(marker, os.O_WRONLY | os.O_CREAT | os.O_EXCL))
@@ -108,13 +111,16 @@ def dask_cluster():
     import dask
     from distributed import LocalCluster
 
-    # 3 deaths and a task is given up (default 3 retries: 4 deaths, slower to test).
-    with dask.config.set({"distributed.scheduler.allowed-failures": 2}):
+    # allowed-failures 0: Dask gives up on every task of a dying worker at once, so one death
+    # exercises the executor's own retry (rerun alone), the case that otherwise takes 4 deaths.
+    # lost-worker-timeout: see DaskExecutor (a worker killed repeatedly is not culled).
+    settings = {"distributed.scheduler.allowed-failures": 0, "distributed.deploy.lost-worker-timeout": "1h"}
+    with dask.config.set(settings):
         cluster = LocalCluster(
             n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None, silence_logs=50
         )
-    yield cluster
-    cluster.close()
+        yield cluster
+        cluster.close()
 
 
 def _executor(backend: str, cluster) -> object:
@@ -152,7 +158,8 @@ def test_task_errors_are_outcomes_and_retried_on_rerun(backend: str, tmp_path: P
     with ResultStore(path, kind="test") as store, _executor(backend, dask_cluster) as ex:
         summary = run_tasks(cheap_task, tasks_with_bad, store, ex, progress=False)
         assert (summary.done, summary.failed) == (5, 1)
-        assert summary.failures[0][0] == bad.key and "ValueError: task shape2/2 refuses" in summary.failures[0][1]
+        assert summary.failures[0][0] == bad.key
+        assert "ValueError: task shape2/2 refuses" in summary.failures[0][1]
         assert [f[0] for f in store.failures()] == [bad.key]
         # The rerun (the bug fixed, so no "raise") runs only the task that failed.
         again = run_tasks(cheap_task, tasks, store, ex, progress=False)

@@ -258,7 +258,8 @@ def test_cli_vae_commands(tiny_vae, tmp_path):
     from warpgrain.cli import app
 
     runner = CliRunner()
-    res = runner.invoke(app, ["plot", "latent-grid", "--weights", str(tiny_vae), "--out", str(tmp_path / "g.png")])
+    png = tmp_path / "g.png"
+    res = runner.invoke(app, ["plot", "latent-grid", "--weights", str(tiny_vae), "--out", str(png)])
     assert res.exit_code == 0, res.output
     assert (tmp_path / "g.png").stat().st_size > 10_000
     poly = tmp_path / "g.csv"

@@ -63,13 +63,17 @@ def require_file(path: Path, what: str) -> Path:
 # =============================================================================== shape: describe
 @app.command()
 def describe(poly: Path = typer.Argument(..., help="Polygon CSV: one x,y vertex per line, counter-clockwise.")) -> None:
-    """Print R, C, A, area, r_max and n_corners of a polygon as JSON."""
+    """Print R, C, A, area, r_max and n_corners of a polygon as JSON.
+
+    Then min_corner_ratio (sharpest corner's r/r_max), n_sharp (corners below 0.08) and perimeter.
+    The polygon must be simple (no crossing), with at least 3 distinct finite vertices; sharp
+    corners and bottlenecks are reported, not refused (a square is a fine thing to describe).
+    """
     from warpgrain.shape import Grain, read_polygon_csv
     from warpgrain.shape.descriptors import describe as describe_grain
     from warpgrain.shape.validity import check_polygon
 
-    vertices = read_polygon_csv(str(poly))
-    check_polygon(vertices)
+    vertices = check_polygon(read_polygon_csv(str(poly)), bottleneck=False, sharp_corners=False)
     print_json(describe_grain(Grain.from_polygon(vertices)))
 
 
@@ -112,6 +116,8 @@ def library_build(
                               "is a hole; its other realisations are skipped (0 = never skip)."),
     max_generations: int = typer.Option(500, "--max-generations", help="Generation cap of the GA."),
     points: str = typer.Option("", "--points", help="Grid: only these point indices, e.g. '0-35,40'."),
+    feasible_from: Path = typer.Option(None, "--feasible-from", help="Training: a grid library; targets "
+                                       "whose nearest grid point has no converged grain there are skipped."),
     quiet: bool = typer.Option(False, "--quiet", help="No per-grain progress lines on stderr."),
 ) -> None:
     """Build the (R, C, A)-grid shape library (or, with --training N, a VAE training set).
@@ -133,15 +139,21 @@ def library_build(
             tgt = f"({row['R_target']:.3f},{row['C_target']:.3f},{row['A_target']:.3f})"
             typer.echo(
                 f"[{_time.perf_counter() - t0:8.1f}s] #{count[0]} point {row['point']} r{row['realisation']} "
-                f"{tgt} {row['status']} cost={row['cost']:.2e} gen={row['generations']} "
-                f"{row['wall_s']:.1f}s",
+                f"{tgt} {row['status']} cost={row.get('cost') or 0:.2e} gen={row.get('generations')} "
+                f"{row.get('wall_s') or 0:.1f}s",
                 err=True,
             )
 
     n_workers = None if workers <= 0 else workers
     if training > 0:
+        from warpgrain.clone.library import feasible_grid_points
+
+        feasible = None
+        if feasible_from is not None:
+            feasible = feasible_grid_points(require_file(feasible_from, "grid library"))
         summary = build_training_library(out, n=training, workers=n_workers, seed=1 if seed < 0 else seed,
-                                         attempts=attempts, params=params, progress=progress)
+                                         attempts=attempts, params=params, feasible=feasible,
+                                         progress=progress)
     else:
         summary = build_grid_library(out, realisations=realisations, workers=n_workers,
                                      seed=0 if seed < 0 else seed, attempts=attempts, probe=probe,
@@ -186,7 +198,7 @@ def plot_gallery_cmd(
     from warpgrain.plots import plot_gallery
 
     require_file(library, "library")
-    records = load_library(library)
+    records = load_library(library, include_failed=True)  # failed rows mark the holes
     if realisation >= 0:
         records = [r for r in records if r.realisation == realisation]
     typer.echo(str(plot_gallery(records, out)))
@@ -227,6 +239,9 @@ def pluviate(
     workers: int = typer.Option(0, "--workers", help="Processes for repeats; 0 = one per core."),
     device: str = typer.Option("cpu", "--device", help="Warp device: cpu or cuda."),
     record: bool = typer.Option(True, "--record/--no-record", help="Write DIR/packing.rrd (rerun)."),
+    record_every: float = typer.Option(
+        0.2, "--record-every", help="Simulated seconds between recorded frames."
+    ),
     box: str | None = typer.Option(
         None, "--box", help="Box W,H in m (default 108,402; the paper's VAE runs: 64,402)."
     ),
@@ -254,7 +269,7 @@ def pluviate(
     record_path = out / "packing.rrd" if record else None
     result = run_repeats(
         shapes, n, preset, seed, repeats, device, Box(*box_wh) if box_wh else None, record_path, progress,
-        workers=workers or None, t_max=t_max, rve_diameter=rve_diameter,
+        workers=workers or None, t_max=t_max, rve_diameter=rve_diameter, record_interval=record_every,
     )
     result["shapes"] = [str(p) for p in shape] if shape else {"library": str(library), "rca": rca}
     result["area"] = area if area else None
@@ -359,15 +374,18 @@ def vae_train(
         help="Training source, repeatable: synthetic:N[:SEED], a library .sqlite, a dir of polygon CSVs, "
              "a polygon .csv or an images .npz.",
     ),
-    width: float = typer.Option(0.5, help="Width multiplier (1.0 = the paper's 19.6M-parameter network)."),
+    width: float = typer.Option(0.25, help="Width multiplier (1.0 = the paper's 19.6M-parameter network)."),
     epochs: int = typer.Option(30, help="Epochs (rerun with more to continue a finished run)."),
-    batch_size: int = typer.Option(64, "--batch-size", help="Images per step."),
-    lr: float = typer.Option(1e-3, help="Adam learning rate (cosine decay to 5%)."),
+    batch_size: int = typer.Option(32, "--batch-size", help="Images per step."),
+    lr: float = typer.Option(2e-3, help="Adam learning rate (cosine decay to 5%)."),
     beta: float = typer.Option(1.0, help="Weight of the KL term (1 = the paper's loss)."),
+    kl_warmup: int = typer.Option(0, "--kl-warmup",
+                                  help="Epochs of linear KL ramp from 0 to beta (0 = none)."),
     held_out: float = typer.Option(0.1, "--held-out", help="Fraction of images held out for evaluation."),
     seed: int = typer.Option(0, help="Seed of weights, split, batch order and noise."),
     flip: bool = typer.Option(True, "--flip/--no-flip", help="Random left-right / up-down flips."),
-    threads: int = typer.Option(0, help="torch threads (0 = all cores)."),
+    threads: int = typer.Option(0, help="torch threads (0 = all cores; on a machine shared with other jobs "
+                                        "--threads 1 can be several times faster)."),
     export: Path = typer.Option(None, "--export",
                                 help="Also copy the finished bundle here (e.g. data/vae/vae.pt)."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
@@ -376,7 +394,7 @@ def vae_train(
     from warpgrain.vae.train import TrainConfig, train
 
     config = TrainConfig(sources=list(data), width=width, epochs=epochs, batch_size=batch_size, lr=lr,
-                         beta=beta, held_out=held_out, seed=seed, flip_augment=flip,
+                         beta=beta, kl_warmup=kl_warmup, held_out=held_out, seed=seed, flip_augment=flip,
                          threads=threads or None, progress=progress)
     print_json(train(config, out, export=export))
 
@@ -476,6 +494,177 @@ def plot_latent_grid_cmd(
 
 # =============================================================================== sweeps
 # (sweep commands go here)
+def _sweep_floats(text: str | None, what: str, count: int | None = None) -> tuple[float, ...]:
+    """Comma-separated numbers ("1.0,0.9") -> floats; `UserError` naming the option otherwise."""
+    import math
+
+    if text is None or not text.strip():
+        return ()
+    try:
+        values = tuple(float(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise UserError(f"{what} must be comma-separated numbers, got {text!r}") from None
+    if not all(math.isfinite(v) for v in values) or (count is not None and len(values) != count):
+        raise UserError(f"{what} must be {count or 'some'} finite comma-separated numbers, got {text!r}")
+    return values
+
+
+@sweep_app.command("rca")
+def sweep_rca(
+    library: Path = typer.Option(..., "--library", help="GA shape library (warpgrain library build)."),
+    store: Path = typer.Option(..., "--store", help="Results store (SQLite); resumed if it exists."),
+    realisations: int = typer.Option(10, "--realisations", help="Unique shapes per pour (the paper: 10)."),
+    min_realisations: int = typer.Option(
+        1, "--min-realisations", help="Skip grid points with fewer converged grains than this."
+    ),
+    repeats: int = typer.Option(5, "--repeats", help="Pours per grid point, seeds seed..seed+repeats-1."),
+    n: int = typer.Option(900, "--n", help="Grains per pour (the paper: 900)."),
+    preset: str = typer.Option("paper", "--preset", help="Material preset: paper (Table 3) or fast."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the first repeat."),
+    device: str = typer.Option("cpu", "--device", help="Warp device of each pour: cpu or cuda."),
+    dtype: str = typer.Option("float32", "--dtype", help="float32 or float64."),
+    box: str = typer.Option("108,402", "--box", help="Box W,H in m (the paper: 108,402)."),
+    rve_diameter: float = typer.Option(50.0, "--rve-diameter", help="RVE circle diameter, m."),
+    t_max: float = typer.Option(60.0, "--t-max", help="Stop a pour after this much simulated time, s."),
+    R: str | None = typer.Option(None, "--R", help="Only these roundness targets, e.g. 0.3,0.7."),
+    C: str | None = typer.Option(None, "--C", help="Only these convexity targets, e.g. 1.0,0.9."),
+    A: str | None = typer.Option(None, "--A", help="Only these aspect-ratio targets."),
+    backend: str = typer.Option("local", "--backend", help="local (processes), dask, or serial."),
+    workers: int = typer.Option(0, "--workers", help="Parallel pours (local/Dask LocalCluster); 0: cores."),
+    scheduler: str | None = typer.Option(
+        None, "--scheduler", help="Dask scheduler address (tcp://host:8786) of an existing cluster."
+    ),
+    csv_out: Path | None = typer.Option(None, "--csv", help="Also export all rows as CSV."),
+    parquet_out: Path | None = typer.Option(None, "--parquet", help="Also export all rows as Parquet."),
+    progress: bool = typer.Option(True, "--progress/--no-progress", help="Progress bar on stderr."),
+) -> None:
+    """The paper's (R, C, A) sweep (Fig. 5): one pour per grid point and repeat, resumable.
+
+    Each finished pour is one row in the store; rerunning the same command runs only what is
+    missing (after a crash, Ctrl-C, or a killed job). Prints a JSON summary.
+    """
+    from warpgrain.sweep.rca import RCASweep, run_rca_sweep
+
+    spec = RCASweep(
+        library=str(library), realisations=realisations, min_realisations=min_realisations,
+        repeats=repeats, n=n, preset=preset, seed=seed, device=device, dtype=dtype,
+        box=_sweep_floats(box, "--box", 2), rve_diameter=rve_diameter, t_max=t_max,
+        R=_sweep_floats(R, "--R"), C=_sweep_floats(C, "--C"), A=_sweep_floats(A, "--A"),
+    )
+    spec.material()  # an unknown preset fails here, before any work
+    summary = run_rca_sweep(
+        spec, store, backend=backend, n_workers=workers or None, scheduler=scheduler, progress=progress
+    )
+    if csv_out or parquet_out:
+        from warpgrain.sweep.store import ResultStore
+
+        with ResultStore(store, kind="rca", readonly=True) as st:
+            if csv_out:
+                summary["csv"] = str(st.to_csv(csv_out))
+            if parquet_out:
+                summary["parquet"] = str(st.to_parquet(parquet_out))
+    print_json(summary)
+    if summary["failed"]:
+        typer.echo(f"error: {summary['failed']} pour(s) failed (see failures); rerun the same command "
+                   "to retry them", err=True)
+        raise typer.Exit(1)
+
+
+@sweep_app.command("status")
+def sweep_status(
+    store: Path = typer.Argument(..., help="Results store (SQLite)."),
+    kind: str = typer.Option("rca", "--kind", help="Store kind: rca or optimize."),
+) -> None:
+    """Print a store's row count, its sweeps (hash: rows) and logged failures as JSON."""
+    from warpgrain.sweep.rca import sweeps_in
+    from warpgrain.sweep.store import ResultStore
+
+    require_file(store, "results store")
+    with ResultStore(store, kind=kind, readonly=True) as st:
+        rows = list(st.rows())
+        failures = st.failures()
+        meta = st.meta
+    print_json({
+        "store": str(store), "kind": kind, "rows": len(rows), "sweeps": sweeps_in(rows),
+        "failures": len(failures),
+        "last_failures": [{"shape_id": k.shape_id, "seed": k.seed, "error": e} for k, e, _ in failures[-5:]],
+        "created_by": meta.get("created_by"),
+    })
+
+
+@sweep_app.command("export")
+def sweep_export(
+    store: Path = typer.Argument(..., help="Results store (SQLite)."),
+    out: Path = typer.Option(..., "--out", help="Output file: .csv or .parquet."),
+    kind: str = typer.Option("rca", "--kind", help="Store kind: rca or optimize."),
+    averaged: bool = typer.Option(
+        False, "--averaged", help="One row per grid point (repeat means; kind rca) instead of per pour."
+    ),
+    sweep: str | None = typer.Option(None, "--sweep", help="Sweep hash (with --averaged, if several)."),
+) -> None:
+    """Export a results store as CSV or Parquet (atomic write)."""
+    from warpgrain.sweep.store import ResultStore
+
+    require_file(store, "results store")
+    suffix = out.suffix.lower()
+    if suffix not in (".csv", ".parquet"):
+        raise UserError(f"--out must end in .csv or .parquet, got {out.name!r}")
+    with ResultStore(store, kind=kind, readonly=True) as st:
+        if not averaged:
+            path = st.to_csv(out) if suffix == ".csv" else st.to_parquet(out)
+            n_rows = len(st)
+        else:
+            if kind != "rca":
+                raise UserError("--averaged is for rca stores")
+            from warpgrain.sweep.rca import aggregate
+
+            points = aggregate(st.rows(), sweep=sweep)
+            path = _export_points(points, out)
+            n_rows = len(points)
+    print_json({"out": str(path), "rows": n_rows})
+
+
+def _export_points(points: list[dict], out: Path) -> Path:
+    """Write per-grid-point averages as CSV or Parquet, atomically."""
+    import csv
+    import os
+
+    tmp = out.with_name(f".{out.name}.tmp{os.getpid()}")
+    columns = list(points[0]) if points else ["shape_id", "R", "C", "A", "phi", "Z"]
+    if out.suffix.lower() == ".csv":
+        with open(tmp, "w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=columns)
+            w.writeheader()
+            w.writerows(points)
+    else:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        pq.write_table(pa.table({c: [p.get(c) for p in points] for c in columns}), tmp)
+    os.replace(tmp, out)
+    return out
+
+
+@plot_app.command("rca")
+def plot_rca(
+    store: Path = typer.Argument(..., help="Results store of `warpgrain sweep rca`."),
+    out: Path = typer.Option(..., "--out", help="Output PNG."),
+    sweep: str | None = typer.Option(None, "--sweep", help="Sweep hash (if the store holds several)."),
+    annotate: bool = typer.Option(True, "--annotate/--no-annotate", help="Write each cell's value."),
+) -> None:
+    """The paper's Fig. 5: phi (top) and Z (bottom) over (R, A), columns C = 1.0 .. 0.7."""
+    from warpgrain.plots import plot_rca_maps
+    from warpgrain.sweep.rca import aggregate
+    from warpgrain.sweep.store import ResultStore
+
+    require_file(store, "results store")
+    with ResultStore(store, kind="rca", readonly=True) as st:
+        points = aggregate(st.rows(), sweep=sweep)
+    if not points:
+        raise UserError(f"{store} holds no rca results yet; run `warpgrain sweep rca` first")
+    path = plot_rca_maps(points, out, annotate=annotate)
+    print_json({"out": str(path), "grid_points": len(points)})
+
 
 # =============================================================================== plots
 # (plot commands go here)

@@ -33,7 +33,8 @@ def plot_gallery(
     """
     import matplotlib.pyplot as plt
     import numpy as np
-    from matplotlib.patches import Polygon, Rectangle
+    from matplotlib.collections import PatchCollection, PolyCollection
+    from matplotlib.patches import Rectangle
 
     def index(v: float, axis: Sequence[float]) -> int | None:
         i = int(np.argmin([abs(v - a) for a in axis]))
@@ -58,15 +59,19 @@ def plot_gallery(
     fig, axes = plt.subplots(nrow, ncol, figsize=(5.2 * ncol, 5.4 * nrow), squeeze=False)
     for k, c in enumerate(C_values):
         ax = axes[k // ncol][k % ncol]
+        boxes: dict[bool, list] = {True: [], False: []}
+        grains = []
         for i in range(len(R_values)):
             for j in range(len(A_values)):
                 key = (i, k, j)
-                ax.add_patch(Rectangle((i, j), 1, 1, fill=False, lw=0.6,
-                                       ec="0.35" if key in tried else "0.75",
-                                       ls="-" if key in tried else ":"))
+                boxes[key in tried].append(Rectangle((i, j), 1, 1))
                 if key in shown:
-                    b = shown[key][1] * s + np.array([i + 0.5, j + 0.5])
-                    ax.add_patch(Polygon(b, closed=True, fc="0.15", ec="none"))
+                    grains.append(shown[key][1] * s + np.array([i + 0.5, j + 0.5]))
+        for was_tried, rects in boxes.items():
+            ax.add_collection(PatchCollection(rects, facecolor="none", lw=0.6,
+                                              edgecolor="0.35" if was_tried else "0.75",
+                                              linestyle="-" if was_tried else ":"))
+        ax.add_collection(PolyCollection(grains, facecolors="0.15", edgecolors="none"))
         ax.set_xlim(0, len(R_values))
         ax.set_ylim(0, len(A_values))
         ax.set_aspect("equal")
@@ -85,7 +90,7 @@ def plot_gallery(
     fig.tight_layout()
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=150)
+    fig.savefig(out, dpi=120)
     plt.close(fig)
     return out
 
@@ -262,6 +267,87 @@ def plot_ellipses(
 
 # =============================================================================== RCA maps (Fig. 5)
 # (rca plots go here)
+def plot_rca_maps(
+    points: Iterable[dict],
+    out: str | Path,
+    C_values: Sequence[float] = (1.0, 0.9, 0.8, 0.7),
+    R_values: Sequence[float] = (0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0),
+    A_values: Sequence[float] = (0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0),
+    title: str | None = None,
+    annotate: bool = True,
+) -> Path:
+    """The paper's Fig. 5a: mean phi (top row) and Z (bottom row) over (R, A), one column per C.
+
+    ``points``: one dict per grid point with keys ``R``, ``C``, ``A`` (targets) and ``phi``,
+    ``Z`` (repeat means), e.g. `warpgrain.sweep.rca.aggregate`; optional ``repeats``. Each cell is
+    one grid point (R across, A up), blank (white) where there is no result: the GA found no
+    grain, or the sweep did not reach it. Colour scales are shared along a row so columns compare;
+    ``annotate`` writes each cell's value. Returns the PNG path (written atomically).
+    """
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    def index(v: float, axis: Sequence[float]) -> int | None:
+        i = int(np.argmin([abs(v - a) for a in axis]))
+        return i if abs(axis[i] - v) < 1e-6 else None
+
+    maps = {q: np.full((len(C_values), len(A_values), len(R_values)), np.nan) for q in ("phi", "Z")}
+    n_points = 0
+    repeats: set[int] = set()
+    for p in points:
+        k, j, i = index(p["C"], C_values), index(p["A"], A_values), index(p["R"], R_values)
+        if None in (k, j, i):
+            continue  # off the drawn grid
+        n_points += 1
+        if "repeats" in p:
+            repeats.add(int(p["repeats"]))
+        for q in maps:
+            maps[q][k, j, i] = float(p[q])
+    labels = {"phi": r"packing fraction $\phi$", "Z": "coordination number Z"}
+    dr = (R_values[-1] - R_values[0]) / max(len(R_values) - 1, 1)
+    da = (A_values[-1] - A_values[0]) / max(len(A_values) - 1, 1)
+    extent = (R_values[0] - dr / 2, R_values[-1] + dr / 2, A_values[0] - da / 2, A_values[-1] + da / 2)
+    ncol = len(C_values)
+    fig, axes = plt.subplots(2, ncol, figsize=(3.6 * ncol + 1.2, 7.4), squeeze=False, constrained_layout=True)
+    for row, q in enumerate(("phi", "Z")):
+        values = maps[q]
+        finite = values[np.isfinite(values)]
+        vmin, vmax = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+        if vmax - vmin < 1e-9:
+            vmin, vmax = vmin - 0.5e-3, vmax + 0.5e-3
+        cmap = plt.get_cmap("viridis").copy()
+        cmap.set_bad("white")
+        im = None
+        for k, c in enumerate(C_values):
+            ax = axes[row][k]
+            grid = np.ma.masked_invalid(values[k])
+            im = ax.imshow(grid, origin="lower", extent=extent, cmap=cmap, vmin=vmin, vmax=vmax,
+                           interpolation="nearest", aspect="equal")
+            if annotate:
+                for j, a in enumerate(A_values):
+                    for i, r in enumerate(R_values):
+                        v = values[k, j, i]
+                        if np.isfinite(v):
+                            light = (v - vmin) / (vmax - vmin) < 0.55
+                            ax.text(r, a, f"{v:.3f}" if q == "phi" else f"{v:.2f}", ha="center",
+                                    va="center", fontsize=5.5, color="white" if light else "black")
+            ax.set_xticks(R_values, [f"{r:.1f}" for r in R_values], fontsize=7)
+            ax.set_yticks(A_values, [f"{a:.1f}" for a in A_values], fontsize=7)
+            ax.set_xlabel("roundness R", fontsize=8)
+            if k == 0:
+                ax.set_ylabel("aspect ratio A", fontsize=8)
+            ax.set_title(f"{'phi' if q == 'phi' else 'Z'}, C = {c:.1f}", fontsize=9)
+        fig.colorbar(im, ax=list(axes[row]), shrink=0.9, label=labels[q])
+    reps = ", ".join(str(r) for r in sorted(repeats)) if repeats else "?"
+    fig.suptitle(title or f"mean phi and Z over (R, A) per convexity C: {n_points} grid points, "
+                 f"{reps} repeat(s) each; blank = no grain / no result")
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f"{out.stem}.tmp{out.suffix}")
+    fig.savefig(tmp, dpi=150)
+    plt.close(fig)
+    tmp.replace(out)
+    return out
 
 # =============================================================================== latent maps (Fig. 7)
 # (optimizer plots go here)

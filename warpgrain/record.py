@@ -321,13 +321,33 @@ def read_poses(path: str | os.PathLike, grain_type: int = 0) -> list[tuple[float
             continue
         batch = chunk.to_record_batch()
         names = batch.schema.names
-        t_col = batch.column(names.index("sim_time")).to_pylist()
+        # Durations are int64 nanoseconds; cast rather than go through datetime.timedelta (us).
+        t_col = batch.column(names.index("sim_time")).cast("int64").to_numpy() * 1e-9
         tr = batch.column(names.index("InstancePoses3D:translations")).to_pylist()
         qu = batch.column(names.index("InstancePoses3D:quaternions")).to_pylist()
-        for t, trans, quat in zip(t_col, tr, qu, strict=True):
-            seconds = t.total_seconds() if hasattr(t, "total_seconds") else float(t) * 1e-9
+        for seconds, trans, quat in zip(t_col, tr, qu, strict=True):
             xy = np.array(trans, dtype=np.float32).reshape(-1, 3)[:, :2]
             q = np.array(quat, dtype=np.float64).reshape(-1, 4)
-            frames.append((seconds, xy, 2.0 * np.arctan2(q[:, 2], q[:, 3])))
+            frames.append((float(seconds), xy, 2.0 * np.arctan2(q[:, 2], q[:, 3])))
     frames.sort(key=lambda f: f[0])
     return frames
+
+
+def read_metric(path: str | os.PathLike, name: str) -> tuple[np.ndarray, np.ndarray]:
+    """One recorded metric read back with rerun's reader: sim times (k,) s and values (k,), in time order."""
+    import rerun as rr
+
+    entity = f"/metrics/{_entity_name(name)}"
+    ts, vs = [], []
+    for chunk in rr.chunk.RrdReader(str(path)).store().stream():
+        if str(chunk.entity_path) != entity or chunk.is_static:
+            continue
+        batch = chunk.to_record_batch()
+        names = batch.schema.names
+        ts.append(batch.column(names.index("sim_time")).cast("int64").to_numpy() * 1e-9)
+        vs.append(np.array([v[0] for v in batch.column(names.index("Scalars:scalars")).to_pylist()], dtype=float))
+    if not ts:
+        return np.zeros(0), np.zeros(0)
+    t, v = np.concatenate(ts), np.concatenate(vs)
+    order = np.argsort(t, kind="stable")
+    return t[order], v[order]

@@ -38,7 +38,7 @@ import numpy as np
 from deap import base, creator, tools
 
 from warpgrain.errors import UserError
-from warpgrain.shape.grain import Grain, periodic_spline, principal_frame, rotation
+from warpgrain.shape.grain import Grain, ShapeError, periodic_spline, principal_frame, rotation
 
 # DEAP's creator registers classes globally; guard so that re-imports (tests, workers) are silent.
 if not hasattr(creator, "WarpgrainFitnessMin"):
@@ -245,8 +245,8 @@ class CostTerms:
 def curve_costs(curves: np.ndarray, target: tuple[float, float, float], params: CloneParams) -> CostTerms:
     """Cost (eq. 4) of B closed curves (B, M, 2) (dense samples, any length unit) in one batched pass.
 
-    The bottleneck test runs on the curves rescaled to area ``start_area`` so that the threshold
-    ``bottleneck_distance`` means the same at any grain size.
+    The bottleneck threshold is ``bottleneck_distance * sqrt(area / start_area)`` per curve, so that
+    it means the paper's 7 at area 300 at any grain size.
     """
     from warpgrain.shape import descriptors, validity
 
@@ -260,11 +260,10 @@ def curve_costs(curves: np.ndarray, target: tuple[float, float, float], params: 
     n_sharp = np.asarray(d["n_sharp"]).astype(np.int64)
     area = np.abs(np.asarray(d["area"], dtype=np.float64))
     si = np.asarray(validity.batch_self_intersects(curves), dtype=bool)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        scale = np.sqrt(params.start_area / area)
-    scale = np.where(np.isfinite(scale) & (scale > 0), scale, 1.0)
-    normalised = curves * scale[:, None, None]
-    bn = np.asarray(validity.batch_bottleneck(normalised, float(params.bottleneck_distance)), dtype=bool)
+    # The paper's distance 7 holds at area 300; scale it with the shape's size (B,).
+    threshold = params.bottleneck_distance * np.sqrt(area / params.start_area)
+    threshold = np.where(np.isfinite(threshold), threshold, 0.0)
+    bn = np.asarray(validity.batch_bottleneck(curves, threshold), dtype=bool)
     R_t, C_t, A_t = target
     cost = (
         (R - R_t) ** 2
@@ -285,8 +284,12 @@ def population_costs(
     spline (``n_spline`` samples each), descriptors, self-intersection and bottleneck tests."""
     from warpgrain.shape import descriptors
 
-    curves = descriptors.batch_spline(np.asarray(control_points, dtype=np.float64), n=int(params.n_spline))
-    return curve_costs(curves, target, params)
+    # Degenerate candidates (all points together, zero area) are normal in a GA: they get NaN
+    # descriptors and hence INVALID_COST, without floating-point warnings.
+    with np.errstate(all="ignore"):
+        cp = np.asarray(control_points, dtype=np.float64)
+        curves = descriptors.batch_spline(cp, n=int(params.n_spline))
+        return curve_costs(curves, target, params)
 
 
 # ============================================================================ grain from control points
@@ -410,7 +413,18 @@ def _evaluate(
     stack = np.stack([np.asarray(ind) for ind in todo])  # (n, K, 2) polar
     uniq, inverse = np.unique(stack.reshape(len(todo), -1), axis=0, return_inverse=True)
     uniq = uniq.reshape(-1, *stack.shape[1:])
-    costs = population_costs(polar_to_cartesian(uniq), target, params).cost
+    cart = polar_to_cartesian(uniq)
+    try:
+        costs = population_costs(cart, target, params).cost
+    except ShapeError:
+        # A degenerate curve in the batch (e.g. a singular spline system): cost the shapes one by
+        # one so that only the culprit gets INVALID_COST. Rare, so the slow path is fine.
+        costs = np.empty(len(uniq))
+        for k in range(len(uniq)):
+            try:
+                costs[k] = population_costs(cart[k : k + 1], target, params).cost[0]
+            except ShapeError:
+                costs[k] = INVALID_COST
     for ind, j in zip(todo, np.asarray(inverse).reshape(-1), strict=True):
         ind.fitness.values = (float(costs[j]),)
     return len(uniq)
@@ -491,7 +505,10 @@ def clone(
         hof.update([min(population, key=lambda ind: ind.fitness.values[0])])
 
     if verified is None:
-        verified = _finish(hof[0], target, seed, params)
+        try:
+            verified = _finish(hof[0], target, seed, params)
+        except ShapeError:
+            verified = _finish(start, target, seed, params)  # the valid start ellipse
     grain, desc, terms = verified
     cost = float(terms.cost[0])
     report = CloneReport(

@@ -138,6 +138,23 @@ def grid_points() -> list[tuple[float, float, float]]:
     return [(r, c, a) for r in GRID_R for c in GRID_C for a in GRID_A]
 
 
+def nearest_grid_point(target: tuple[float, float, float]) -> int:
+    """Index of the grid point nearest to ``target`` (each coordinate rounded to the grid, clipped)."""
+    idx = []
+    for v, axis in zip(target, (GRID_R, GRID_C, GRID_A), strict=True):
+        idx.append(int(np.clip(round((float(v) - axis[0]) / 0.1), 0, len(axis) - 1)))
+    return (idx[0] * len(GRID_C) + idx[1]) * len(GRID_A) + idx[2]
+
+
+def feasible_grid_points(path: str | os.PathLike) -> list[int]:
+    """Grid-point indices where a grid library has at least one converged grain."""
+    with LibraryStore(path) as store:
+        if store.meta.get("kind") != "grid":
+            raise UserError(f"{path} is not a grid library (build one with `warpgrain library build`)")
+        rows = store.db.execute("SELECT DISTINCT point FROM grains WHERE status = 'converged'")
+        return sorted(p for (p,) in rows)
+
+
 def task_seed(base_seed: int, point: int, realisation: int, attempt: int) -> int:
     """Seed (63-bit int) of one GA run, independent of scheduling and of other tasks."""
     ss = np.random.SeedSequence([int(base_seed), int(point), int(realisation), int(attempt)])
@@ -380,22 +397,22 @@ def build_grid_library(
             if phase == 0:
                 wanted = [(p, r) for r in range(n_probe) for p in pts]
             else:
-                wanted = []
+                filled = []
                 for p in pts:
                     probes = [done.get((p, r)) for r in range(n_probe)]
                     if None in probes:
                         continue  # interrupted before its probes finished; a rerun completes it
-                    hole = all(s != "converged" for s in probes)
-                    for r in range(n_probe, realisations):
-                        if (p, r) in done:
-                            continue
-                        if hole:
+                    if any(s == "converged" for s in probes):
+                        filled.append(p)
+                        continue
+                    for r in range(n_probe, realisations):  # a hole: record, don't run
+                        if (p, r) not in done:
                             t = grid[p]
                             store.insert({"point": p, "realisation": r, "R_target": t[0],
                                           "C_target": t[1], "A_target": t[2], "status": "skipped",
                                           "attempts": 0})
-                        else:
-                            wanted.append((p, r))
+                # Realisation-major, so an interrupted build has even coverage of the grid.
+                wanted = [(p, r) for r in range(n_probe, realisations) for p in filled]
             todo = iter([(p, r, grid[p], int(seed), int(attempts), params)
                          for p, r in wanted if (p, r) not in done])
             _execute(store, counted(todo), workers, progress)
@@ -411,23 +428,32 @@ def build_training_library(
     seed: int = 1,
     attempts: int = 1,
     params: CloneParams | None = None,
+    feasible: Iterable[int] | None = None,
     progress: Callable[[dict], None] | None = None,
     max_tasks: int | None = None,
 ) -> dict[str, Any]:
     """Build (or resume) a VAE training set at ``path``: targets uniform in `TRAINING_RANGES`, one GA
     task per sample index, until ``n`` grains have converged (failed targets are recorded and
-    replaced by the next sample, as the paper does). Returns `library_summary`."""
+    replaced by the next sample, as the paper does). Returns `library_summary`.
+
+    ``feasible``: grid-point indices (e.g. `feasible_grid_points` of a grid library); a target whose
+    nearest grid point is not among them is recorded as "skipped" without running the GA, which
+    keeps the sample uniform over the region the GA can reach while not spending 500 generations
+    on each target in a hole. Stored in the file's meta; a resumed build must pass the same set.
+    """
     if n < 1:
         raise UserError(f"--training must be >= 1, got {n}")
     workers = default_workers() if workers is None else int(workers)
     params = CloneParams() if params is None else params
+    allowed = None if feasible is None else sorted({int(p) for p in feasible})
     with LibraryStore(path, create=True) as store:
         store.init_meta(
             {"format": FORMAT, "version": VERSION, "kind": "training", "params": _params_meta(params),
              "seed": int(seed), "attempts": int(attempts), "n_boundary": N_BOUNDARY,
-             "ranges": TRAINING_RANGES, "n_target": int(n)},
+             "ranges": TRAINING_RANGES, "n_target": int(n), "feasible_points": allowed},
             extendable=("n_target",),
         )
+        allowed_set = None if allowed is None else set(allowed)
         done = store.done()
         converged = [store.count("converged")]
         budget = [max_tasks]
@@ -436,11 +462,18 @@ def build_training_library(
             i = 0
             while True:
                 if (i, 0) not in done:
+                    target = training_target(seed, i)
+                    if allowed_set is not None and nearest_grid_point(target) not in allowed_set:
+                        store.insert({"point": i, "realisation": 0, "R_target": target[0],
+                                      "C_target": target[1], "A_target": target[2], "status": "skipped",
+                                      "attempts": 0})
+                        i += 1
+                        continue
                     if budget[0] is not None:
                         if budget[0] <= 0:
                             return
                         budget[0] -= 1
-                    yield (i, 0, training_target(seed, i), int(seed), int(attempts), params)
+                    yield (i, 0, target, int(seed), int(attempts), params)
                 i += 1
 
         def on_row(row: dict) -> None:

@@ -11,7 +11,8 @@ writes a rerun recording of the pour (`warpgrain.record.Recorder`).
 
 Result keys (``run_pluviation``): ``phi`` (Voronoi, the paper's), ``phi_clipped`` (cross-check),
 ``Z``, ``n_grains``, ``n_in_rve``, ``n_phi``, ``n_open``, ``rattlers``, ``rve_center``,
-``rve_diameter``, ``steps``, ``sim_time_s``, ``wall_s``, ``dt``, ``steps_per_s``, ``at_rest``,
+``rve_diameter``, ``max_speed`` / ``p99_speed`` (m/s, fastest boundary point of a grain: the
+largest and the 99th percentile over grains), ``kinetic_energy`` (J/m, final), ``steps``, ``sim_time_s``, ``wall_s``, ``dt``, ``steps_per_s``, ``at_rest``,
 ``stop_reason``, ``preset``, ``seed``, ``device``, ``n_types``, ``box``, and ``record`` (path or
 None). A blow-up raises `warpgrain.sim.SimulationUnstable`; it never returns numbers.
 """
@@ -35,8 +36,8 @@ from warpgrain.shape.grain import Grain
 DEFAULT_T_MAX = 60.0
 """Simulated seconds after which a pour that is not yet at rest is stopped (``at_rest`` False).
 The paper's 900-grain pour settles in about 20 s."""
-DEFAULT_RECORD_INTERVAL = 0.1
-"""Simulated seconds between recorded frames (about 200 frames for a 20 s pour)."""
+DEFAULT_RECORD_INTERVAL = 0.2
+"""Simulated seconds between recorded frames (100 frames for a 20 s pour: about 2 MB at 900 grains)."""
 
 
 def _walls_of(model: Any) -> list[Wall] | None:
@@ -210,8 +211,15 @@ def run_pluviation(
     finally:
         if bar is not None:
             bar.close()
+    # How still the final packing is, whatever the solver's rest rule said: a rattler rocking in
+    # its cage keeps `at_rest` False long after the packing itself has stopped changing.
+    reach = np.array([g.bounding_radius for g in mtypes])[tog]
+    speed = np.hypot(*np.asarray(snap["velocities"]).T) + np.abs(np.asarray(snap["omegas"])) * reach
     result: dict[str, Any] = {
         **m.as_dict(),
+        "max_speed": float(speed.max()),
+        "p99_speed": float(np.percentile(speed, 99)),
+        "kinetic_energy": kinetic_energy(mtypes, tog, density, snap["velocities"], snap["omegas"]),
         "steps": int(report.steps),
         "sim_time_s": float(report.sim_time_s),
         "wall_s": time.perf_counter() - wall0,

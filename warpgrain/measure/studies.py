@@ -233,8 +233,9 @@ def study_ellipses(
     }
     _check_settings(out, settings)
     params = material_with(preset, mu=0.0)
-    for a in aspects:
-        for r in range(int(repeats)):
+    # Repeat-major order: an interrupted study has every A at least once before any A twice.
+    for r in range(int(repeats)):
+        for a in aspects:
             path = out / "runs" / f"A{a:.2f}_r{r}.json"
             if path.exists():
                 continue

@@ -62,12 +62,14 @@ SPLINE_TOLERANCE = 2.0e-3
 """Largest departure of the spline from a polygon edge, relative to sqrt(area), before knots are
 inserted on that edge (see the module docstring). A regular n-gon's spline departs by about
 2.8 / n^2, so polygons with more than ~40 vertices on a circle count as smooth curves."""
+GRADING = 2.0
+"""Knot refinement also halves an edge longer than this times a neighbouring edge."""
 EVEN_SPACING = 2.0
 """A polygon with exactly N_POINTS vertices whose largest edge is at most this times the mean is
 taken as the N_POINTS points as it is."""
 
-OWN_GAP = 3
-"""Constraint points closer than this many samples to a ball's tangent point are ignored."""
+N_CONSTRAINTS = 5
+"""Distinct constraining places kept per candidate ball in the fine r_max search."""
 HULL_DIRECTIONS = 32
 """Directions whose extreme points seed the batched convex hull (any number >= 8 is exact)."""
 
@@ -198,60 +200,68 @@ def _aspect_from_moments(ixx: np.ndarray, iyy: np.ndarray, ixy: np.ndarray) -> n
 def batch_hull_area(points: np.ndarray) -> np.ndarray:
     """Exact convex-hull area (B,) of B point sets (B, M, 2), vectorised over B.
 
-    Quickhull on points sorted by angle about their mean (which lies inside the hull): the extreme
-    points in ``HULL_DIRECTIONS`` directions are hull vertices and split each row into angular
-    intervals; in every round, each interval's point farthest outside the chord between its two
-    bracketing hull vertices becomes a hull vertex, and points on the inner side of that chord
-    (inside the triangle the chord makes with the mean) are dropped. A round is a few flat array
-    operations over the points still in play plus a segmented max (``np.maximum.reduceat``);
-    rounds stop when no point is undecided, about log2(M / HULL_DIRECTIONS) + 2 for a smooth grain.
+    Quickhull on points sorted by angle about their mean (which lies inside the hull). The extreme
+    points in ``HULL_DIRECTIONS`` directions are hull vertices; between consecutive ones lie
+    intervals of points, kept flat as ``[a, points..., b]`` with a and b hull vertices. In every
+    round, each interval's point farthest outside the chord a-b becomes a hull vertex and splits
+    it in two; points on the inner side of the chord (inside the triangle it makes with the mean)
+    are dropped; an interval with nothing outside its chord is a hull edge and adds its triangle
+    with the mean to the area. A round is a few flat array operations over the points still in
+    play and a segmented max (``np.maximum.reduceat``), so the few slow intervals of the last
+    rounds cost little.
     """
     p = np.asarray(points, dtype=np.float64)
     B, M, _ = p.shape
     q = p - p.mean(axis=1, keepdims=True)
     dirs = np.linspace(0.0, 2.0 * np.pi, HULL_DIRECTIONS, endpoint=False)
-    support = np.einsum("bmk,kd->bdm", q, np.stack([np.cos(dirs), np.sin(dirs)]))
-    is_hull = np.zeros((B, M), dtype=bool)
-    is_hull[np.arange(B)[:, None], np.argmax(support, axis=2)] = True
-    # Sort by angle, each row rotated to start at a hull vertex, so no interval wraps inside a row.
+    support = q @ np.stack([np.cos(dirs), np.sin(dirs)])  # (B, M, D)
+    # Every point on a supporting line is on the hull (ties included); max + == is much cheaper
+    # than argmax here.
+    seed = (support == support.max(axis=1, keepdims=True)).any(axis=2)
+    # Sort by angle, each row rotated to start at a seed; hull vertices first among points at the
+    # same angle (so a row never starts inside the hull).
     ang = np.arctan2(q[..., 1], q[..., 0])
-    ang0 = np.where(is_hull, ang, np.inf).min(axis=1, keepdims=True)
-    # Hull vertices first among points at the same angle (so a row never starts inside the hull).
-    order = np.lexsort((~is_hull, (ang - ang0) % (2.0 * np.pi)), axis=1)
-    flat = (order + (np.arange(B) * M)[:, None]).ravel()
-    x, y = q[..., 0].ravel()[flat], q[..., 1].ravel()[flat]
-    hull = is_hull.ravel()[flat]
-    # The row start must be a hull vertex even if two extreme points tie at the same angle.
-    hull[np.arange(B) * M] = True
-    row = np.repeat(np.arange(B), M)
-    undecided = ~hull
-    for _ in range(M):
-        starts = np.flatnonzero(hull)
-        lengths = np.diff(np.append(starts, len(x)))
-        srow = row[starts]
-        first = np.append(True, srow[1:] != srow[:-1])  # first hull vertex of each row
-        head = np.maximum.accumulate(np.where(first, starts, 0))
-        nxt = np.where(np.append(~first[1:], False), np.append(starts[1:], 0), head)
-        ax, ay = np.repeat(x[starts], lengths), np.repeat(y[starts], lengths)
-        bx, by = np.repeat(x[nxt], lengths), np.repeat(y[nxt], lengths)
-        out = (x - ax) * (by - ay) - (y - ay) * (bx - ax)  # > 0: right of a->b, i.e. outside
-        undecided &= out > 0.0
-        if not undecided.any():
+    ang0 = np.where(seed, ang, np.inf).min(axis=1, keepdims=True)
+    order = np.lexsort((~seed, (ang - ang0) % (2.0 * np.pi)), axis=1)
+    q = np.take_along_axis(q, order[..., None], axis=1)
+    seed = np.take_along_axis(seed, order, axis=1)
+    seed[:, 0] = True
+    # Close every row with a copy of its first point and double the seeds inside it, so that the
+    # flat array is a run of intervals [seed, points..., seed].
+    qx = np.concatenate([q[..., 0], q[:, :1, 0]], axis=1).ravel()
+    qy = np.concatenate([q[..., 1], q[:, :1, 1]], axis=1).ravel()
+    inner = np.concatenate([seed, np.zeros((B, 1), dtype=bool)], axis=1)
+    inner[:, 0] = False
+    counts = 1 + inner.ravel()
+    x, y = np.repeat(qx, counts), np.repeat(qy, counts)
+    row = np.repeat(np.repeat(np.arange(B), M + 1), counts)
+    first = np.cumsum(counts) - counts  # position of each original element's first copy
+    starts = np.sort(np.concatenate([first[:: M + 1], first[inner.ravel()] + 1]))
+    area = np.zeros(B)
+    for _ in range(M + 1):
+        if len(starts) == 0:
             break
-        out = np.where(undecided, out, -np.inf)
-        seg_max = np.repeat(np.maximum.reduceat(out, starts), lengths)
-        new = undecided & (out == seg_max)
-        hull |= new
-        keep = hull | (undecided & ~new)
-        x, y, row, hull = x[keep], y[keep], row[keep], hull[keep]
-        undecided = ~hull
-    starts = np.flatnonzero(hull)
-    srow = row[starts]
-    first = np.append(True, srow[1:] != srow[:-1])
-    head = np.maximum.accumulate(np.where(first, starts, 0))
-    nxt = np.where(np.append(~first[1:], False), np.append(starts[1:], 0), head)
-    cross = x[starts] * y[nxt] - x[nxt] * y[starts]
-    return 0.5 * np.bincount(srow, weights=cross, minlength=B)
+        lengths = np.diff(np.append(starts, len(x)))
+        ends = starts + lengths - 1
+        ax, ay = np.repeat(x[starts], lengths), np.repeat(y[starts], lengths)
+        bx, by = np.repeat(x[ends], lengths), np.repeat(y[ends], lengths)
+        out = (x - ax) * (by - ay) - (y - ay) * (bx - ax)  # > 0: right of a->b, i.e. outside
+        endpoint = np.zeros(len(x), dtype=bool)
+        endpoint[starts] = True
+        endpoint[ends] = True
+        cand = ~endpoint & (out > 0.0)
+        seg_max = np.maximum.reduceat(np.where(cand, out, -1.0), starts)
+        done = seg_max <= 0.0
+        if done.any():
+            s0, e0 = starts[done], ends[done]
+            area += np.bincount(row[s0], weights=x[s0] * y[e0] - x[e0] * y[s0], minlength=B)
+        far = cand & (out == np.repeat(seg_max, lengths))
+        keep = np.repeat(~done, lengths) & (endpoint | cand)
+        counts = keep.astype(np.int64) + far
+        pos = np.cumsum(counts) - counts
+        starts = np.sort(np.concatenate([pos[starts[~done]], pos[far] + 1]))
+        x, y, row = np.repeat(x, counts), np.repeat(y, counts), np.repeat(row, counts)
+    return 0.5 * area
 
 
 def _point_segment_distance(
@@ -284,121 +294,147 @@ def _inside(c: np.ndarray, p: np.ndarray) -> np.ndarray:
     return (np.count_nonzero(straddle & (px < xc), axis=2) % 2) == 1
 
 
-def _ball_matrix(pi: np.ndarray, ni: np.ndarray, pj: np.ndarray) -> np.ndarray:
-    """`_ball_radius` for pi, ni (B, Q, 2) and pj (B, J, 2) -> (B, Q, J), written with two matrix
-    products, |d|^2 = |pi|^2 + |pj|^2 - 2 pi.pj and 2 n.d = 2 n.pj - 2 n.pi (on centred curves
-    float64 keeps the cancellation at ~1e-12 relative)."""
+class _Spline:
+    """The periodic chord-length cubic spline through closed curves (B, M, 2), evaluable at
+    fractional sample indices (index k + f is the parameter t_k + f h_k)."""
+
+    def __init__(self, points: np.ndarray) -> None:
+        self.p = points
+        self.delta, self.h, self.m = _spline_system(points)
+
+    def knot_derivatives(self) -> tuple[np.ndarray, np.ndarray]:
+        """First and second derivatives (B, M, 2) of the spline at its knots (the points)."""
+        m1 = np.roll(self.m, -1, axis=1)
+        d1 = self.delta / self.h[..., None] - self.h[..., None] * (2.0 * self.m + m1) / 6.0
+        return d1, self.m
+
+    def at(self, s: np.ndarray, orient: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Point and inward unit normal (B, ..., 2) at fractional indices ``s`` (B, ...); ``orient``
+        (B,) is +1 for counter-clockwise curves, -1 for clockwise ones."""
+        B, M = self.p.shape[:2]
+        shape = s.shape
+        s2 = s.reshape(B, -1)
+        k = np.floor(s2)
+        f = s2 - k
+        k = k.astype(np.int64) % M
+        u = f * np.take_along_axis(self.h, k, axis=1)
+        pos, d1 = _spline_eval(self.p, self.delta, self.h, self.m, k, u)
+        d1 = d1 / np.linalg.norm(d1, axis=-1, keepdims=True)
+        nrm = orient[:, None, None] * np.stack([-d1[..., 1], d1[..., 0]], axis=-1)
+        return pos.reshape(shape + (2,)), nrm.reshape(shape + (2,))
+
+
+def _ball_curvature_matrix(pi: np.ndarray, ni: np.ndarray, pj: np.ndarray, tol2: np.ndarray) -> np.ndarray:
+    """Inverse shrinking-ball radii (B, Q, J) for tangent points pi with inward normals ni (B, Q, 2)
+    and constraint points pj (B, J, 2): (2 n.d - tol) / |d|^2 with d = pj - pi, the curvature of
+    the circle tangent at pi through pj. Non-positive where pj is behind the tangent line (no
+    constraint). Written with matrix products, |d|^2 = |pi|^2 + |pj|^2 - 2 pi.pj (on centred
+    curves float64 keeps the cancellation at ~1e-12 relative). ``tol2`` (B,), the square of a length
+    ~1e-10 of the size, keeps the tangent point itself (0/0 up to round-off) from counting.
+    Inverse radii, rather than radii, so that no inf is ever produced (numpy's inf/NaN paths are
+    several times slower)."""
     pjt = np.swapaxes(pj, 1, 2)
     num = (np.einsum("bqk,bqk->bq", pi, pi)[..., None] - 2.0 * np.matmul(pi, pjt)) + np.einsum(
         "bjk,bjk->bj", pj, pj
     )[:, None]
-    den = np.matmul(2.0 * ni, pjt) - 2.0 * np.einsum("bqk,bqk->bq", ni, pi)[..., None]
-    # Round-off makes num and den of the tangent point itself (and of points on its tangent line)
-    # tiny and of either sign; a real constraint has den ~ kappa h^2 >> 1e-10 of the size^2.
-    tol = 1e-10 * np.einsum("bjk,bjk->b", pj, pj)[:, None, None] / pj.shape[1]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(den > tol, np.maximum(num, 0.0) / den, np.inf)  # behind the tangent: +inf
+    tol = np.sqrt(tol2)
+    den = np.matmul(2.0 * ni, pjt) - (2.0 * np.einsum("bqk,bqk->bq", ni, pi) + tol[:, None])[..., None]
+    return den / np.maximum(num, tol2[:, None, None])
 
 
-def _ball_radius(pi: np.ndarray, ni: np.ndarray, pj: np.ndarray) -> np.ndarray:
-    """Shrinking-ball radii: for tangent points ``pi`` (..., Q, 2) with inward unit normals ``ni``
-    and constraint points ``pj`` (..., J, 2), the radius (..., Q, J) of the largest circle tangent at
-    pi containing pj (inf where pj lies behind the tangent line)."""
+def _ball_curvature(pi: np.ndarray, ni: np.ndarray, pj: np.ndarray, tol: np.ndarray) -> np.ndarray:
+    """`_ball_curvature_matrix` with batch shape (B, C): pi, ni (B, C, S, 2) and pj (B, C, J, 2) ->
+    (B, C, S, J). Direct differences (these arrays are small)."""
     dx = pj[..., None, :, 0] - pi[..., :, None, 0]
     dy = pj[..., None, :, 1] - pi[..., :, None, 1]
-    den = ni[..., :, None, 0] * dx + ni[..., :, None, 1] * dy
-    num = dx * dx + dy * dy
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(den > 0.0, num / (2.0 * den), np.inf)
-
-
-def _interp_boundary(p: np.ndarray, n: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Point and unit normal at fractional index ``s`` (B, ...) along the polygon, linearly between
-    samples (normals renormalised)."""
-    M = p.shape[1]
-    lo = np.floor(s).astype(np.int64)
-    f = (s - lo)[..., None]
-    lo %= M
-    hi = (lo + 1) % M
-    B = p.shape[0]
-    rows = np.arange(B).reshape((B,) + (1,) * (s.ndim - 1))
-    pt = p[rows, lo] * (1 - f) + p[rows, hi] * f
-    nn = n[rows, lo] * (1 - f) + n[rows, hi] * f
-    nn /= np.linalg.norm(nn, axis=-1, keepdims=True)
-    return pt, nn
+    t = tol[:, None, None, None]
+    den = 2.0 * (ni[..., :, None, 0] * dx + ni[..., :, None, 1] * dy) - t
+    return den / (dx * dx + dy * dy + t * t)
 
 
 def _best_tangent(
-    p: np.ndarray, nrm: np.ndarray, jf: np.ndarray, s: np.ndarray, half: float, steps: int
-) -> tuple[np.ndarray, np.ndarray]:
-    """Search fractional tangent positions s + linspace(-half, half, steps) (s: (B, C)) for the
-    largest ball against the points of index ``jf`` (B, C, J); returns the best s and radius (B, C).
+    spline: _Spline,
+    orient: np.ndarray,
+    pj: np.ndarray,
+    tol: np.ndarray,
+    s: np.ndarray,
+    half: float,
+    steps: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Search tangent positions ss = s + linspace(-half, half, steps) (s: (B, C) fractional indices)
+    for the largest ball against constraint points ``pj`` (B, C, J, 2).
 
-    Points within ``OWN_GAP`` samples of the tangent point are left out: between samples the
-    interpolated tangent line cuts the polygon's chords, and they would collapse the ball. The
-    curvature limit they stand for is still seen through the points just beyond the gap."""
-    B, M = p.shape[:2]
+    Returns the best s (B, C), its inverse radius (B, C) and the index into J of the binding point
+    at every searched position (B, C, steps), with the best position's index at ``steps // 2`` of a
+    recentred copy: ``binding[..., 0:3]`` are the binding points at best - 1 step, best, best + 1."""
     ss = s[..., None] + np.linspace(-half, half, steps)  # (B, C, S)
-    pt, nn = _interp_boundary(p, nrm, ss)
-    pj = p[np.arange(B)[:, None, None], jf]  # (B, C, J, 2)
-    r = _ball_radius(pt, nn, pj)  # (B, C, S, J)
-    gap = np.abs(jf[:, :, None, :] - ss[..., None]) % M
-    r = np.where(np.minimum(gap, M - gap) < OWN_GAP, np.inf, r)
-    r = r.min(axis=-1)
-    k = np.argmax(r, axis=-1)[..., None]
-    return np.take_along_axis(ss, k, axis=-1)[..., 0], np.take_along_axis(r, k, axis=-1)[..., 0]
+    pt, nn = spline.at(ss, orient)
+    kk = _ball_curvature(pt, nn, pj, tol)  # (B, C, S, J)
+    bind = np.argmax(kk, axis=-1)  # (B, C, S)
+    k = np.take_along_axis(kk, bind[..., None], axis=-1)[..., 0]
+    k = np.where(k > 0.0, k, np.inf)  # <= 0: no constraint at all (degenerate), never the best
+    best = np.argmin(k, axis=-1)[..., None]
+    near = np.clip(best + np.array([-1, 0, 1]), 0, steps - 1)
+    return (
+        np.take_along_axis(ss, best, axis=-1)[..., 0],
+        np.take_along_axis(k, best, axis=-1)[..., 0],
+        np.take_along_axis(bind, near, axis=-1),
+    )
 
 
-def batch_inscribed_radius(points: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Radius (B,) and centre (B, 2) of the largest circle inside each closed polygon ``points``
-    (B, M, 2), given the inward unit normals (B, M, 2) of the smooth curve at the points.
-
-    Shrinking balls (see the module docstring): a coarse pass, every ``si``-th tangent point against
-    every ``sj``-th point, picks the two best tangent points from distinct places (two lobes of a
-    bean may nearly tie) and, for each, the six most constraining places on the boundary; the tangent
-    point then moves in steps of 1, 1/10 and 1/100 point spacing against full-resolution windows
-    about those places. The exact distance from each centre to the polygon is the radius (so the
-    circle is truly inscribed); the nearest place to the centre joins the constraints and the search
-    runs once more, which catches a constraint the coarse pass ranked too low.
-    """
-    p, nrm = points, normals
+def _inscribed(spline: _Spline, orient: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Radius (B,) and centre (B, 2) of the largest circle in each polygon ``spline.p``; see
+    `batch_inscribed_radius`."""
+    p = spline.p
     B, M, _ = p.shape
-    si = max(1, M // 64)
-    sj = max(1, M // 128)
+    tol = 1e-10 * np.sqrt(np.einsum("bmk,bmk->b", p, p) / M)  # length scale of round-off
+    si = max(1, M // 50)
+    sj = max(1, M // 125)
     I = np.arange(0, M, si)
     J = np.arange(0, M, sj)
-    rc = _ball_matrix(p[:, I], nrm[:, I], p[:, J])  # (B, nI, nJ)
-    r_i = rc.min(axis=2)
-    r_i = np.where(np.isfinite(r_i), r_i, 0.0)
-    best = np.argmax(r_i, axis=1)
-    nI, nJ = len(I), len(J)
+    kc = _ball_curvature_matrix(p[:, I], normals[:, I], p[:, J], tol * tol)  # (B, nI, nJ)
+    k_i = kc.max(axis=2)
+    r_i = np.where(k_i > 0.0, 1.0 / np.where(k_i > 0.0, k_i, 1.0), 0.0)
+    # Where the binding point jumps (three contacts), r rises on one side and falls on the other,
+    # and the peak between two coarse tangent points can be narrow: score each gap between coarse
+    # points by where the lines through its two neighbouring pairs meet.
+    nI = len(I)
+    r0, r1 = r_i, np.roll(r_i, -1, axis=1)
+    rise, fall = r0 - np.roll(r_i, 1, axis=1), np.roll(r_i, -2, axis=1) - r1
+    peaked = (rise > 0.0) & (fall < 0.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.clip((r1 - r0 - fall) / (rise - fall), 0.0, 1.0)
+    score = np.where(peaked, np.maximum(r0 + rise * t, np.maximum(r0, r1)), np.maximum(r0, r1))
+    at = np.where(peaked, t, np.where(r0 >= r1, 0.0, 1.0))  # position in the gap, 0..1
+    best = np.argmax(score, axis=1)
     gap = np.abs(np.arange(nI)[None, :] - best[:, None])
     gap = np.minimum(gap, nI - gap)
-    second = np.argmax(np.where(gap > 2, r_i, -np.inf), axis=1)
-    cand = np.stack([best, second], axis=1)  # (B, 2) coarse tangent indices
-    rows = np.arange(B)[:, None]
-    rj = rc[rows, cand]  # (B, 2, nJ)
-    jj = np.arange(nJ)
-    picks = []
-    for _ in range(6):  # non-maximum suppression: six distinct constraining places
-        k = np.argmin(rj, axis=2)
-        picks.append(J[k])
-        dist = np.abs(jj[None, None, :] - k[..., None])
-        rj = np.where(np.minimum(dist, nJ - dist) <= 2, np.inf, rj)
-    window = np.arange(-sj - 1, sj + 2)
-    jf = (np.stack(picks, axis=2)[..., None] + window).reshape(B, 2, -1) % M
-    s = I[cand].astype(np.float64)
-    best_dist = np.full((B, 2), -np.inf)
+    second = np.argmax(np.where(gap > 2, score, -1.0), axis=1)
+    cand = np.stack([best, second], axis=1)  # (B, 2) gaps
+    s = (I[cand] + si * np.take_along_axis(at, cand, axis=1)).astype(np.float64)
+    rows3 = np.arange(B)[:, None, None]
+    # Fine 1: tangent points every 2 samples over +-si, against every sj-th point (all of the
+    # boundary, so no constraining place is missed; the coarse spacing overestimates by its sagitta).
+    pj = np.broadcast_to(p[:, None, J], (B, 2, len(J), 2))
+    s, _, bind = _best_tangent(spline, orient, pj, tol, s, float(si), si + 1)
+    # Fine 2-4 against full-resolution windows about the points that bind the balls at the best
+    # position and its neighbours (the ones the ball meets as its tangent point moves). The exact
+    # distance of the centre to the polygon is the radius; the polygon's nearest place to the
+    # centre (away from the tangent point) then joins the windows and fine 2-4 run again, which
+    # catches a constraint that fell between the windows.
+    window = np.arange(-2 * sj, 2 * sj + 1)
+    jf = (J[bind][..., None] + window).reshape(B, 2, -1) % M
+    best_dist = np.full((B, 2), -1.0)
     best_centre = np.zeros((B, 2, 2))
     for sweep in range(2):
-        s, _ = _best_tangent(p, nrm, jf, s, float(si), 2 * si + 1)
-        s, _ = _best_tangent(p, nrm, jf, s, 1.0, 21)
-        s, r = _best_tangent(p, nrm, jf, s, 0.1, 21)
-        pt, nn = _interp_boundary(p, nrm, s)
-        centres = pt + np.where(np.isfinite(r), np.maximum(r, 0.0), 0.0)[..., None] * nn  # (B, 2, 2)
-        # The nearest edge away from the tangent point is the constraint most likely missed.
+        pj = p[rows3, jf]
+        s, _, _ = _best_tangent(spline, orient, pj, tol, s, 2.0, 11)
+        s, _, _ = _best_tangent(spline, orient, pj, tol, s, 0.4, 11)
+        s, k, _ = _best_tangent(spline, orient, pj, tol, s, 0.04, 5)
+        pt, nn = spline.at(s, orient)
+        centres = pt + np.where(np.isfinite(k), 1.0 / k, 0.0)[..., None] * nn  # (B, 2, 2)
         gap = np.abs(np.arange(M)[None, None, :] - s[..., None]) % M
-        own = np.minimum(gap, M - gap) < OWN_GAP + len(window)
+        own = np.minimum(gap, M - gap) < 2 * sj + 2
         dist, edge = _point_segment_distance(centres, p, skip=own)
         # A centre outside the polygon (only for degenerate input) scores 0.
         dist = np.where(_inside(centres, p), dist, 0.0)
@@ -409,12 +445,48 @@ def batch_inscribed_radius(points: np.ndarray, normals: np.ndarray) -> tuple[np.
             jf = np.concatenate([jf, (edge[..., None] + window) % M], axis=2)
     dist, centres = best_dist, best_centre
     pick = np.argmax(dist, axis=1)
-    return dist[np.arange(B), pick], centres[np.arange(B), pick]
+    rows = np.arange(B)
+    return dist[rows, pick], centres[rows, pick]
 
 
-def _analyse(curves: np.ndarray, corner_window: int, sharp_ratio: float) -> dict[str, np.ndarray]:
+def batch_inscribed_radius(curves: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Radius (B,) and centre (B, 2) of the largest circle inside each closed polygon ``curves``
+    (B, M, 2) (either winding), using the spline through the points for tangents.
+
+    Shrinking balls (see the module docstring): a coarse pass, every ``M // 50``-th tangent point
+    against every ``M // 125``-th point, picks the two best tangent points from distinct places (two
+    lobes of a bean may nearly tie) and, for each, the ``N_CONSTRAINTS`` most constraining places;
+    the tangent point then moves along the spline in steps of 2, 2/5, 2/25 and 1/50 point spacing against
+    full-resolution windows about those places. The radius is the exact distance from the centre
+    to the polygon (so the circle is truly inscribed); the nearest place to the centre then joins
+    the constraints and the fine search runs once more, which catches a constraint the coarse pass
+    ranked too low.
+    """
+    p = np.asarray(curves, dtype=np.float64)
+    shift = p.mean(axis=1, keepdims=True)
+    p = p - shift
+    spline = _Spline(p)
+    d1, _ = spline.knot_derivatives()
+    orient = np.where(_moments(p)[0] >= 0.0, 1.0, -1.0)
+    t = d1 / np.linalg.norm(d1, axis=-1, keepdims=True)
+    normals = orient[:, None, None] * np.stack([-t[..., 1], t[..., 0]], axis=-1)
+    r, c = _inscribed(spline, orient, normals)
+    return r, c + shift[:, 0]
+
+
+def _analyse(
+    curves: np.ndarray,
+    corner_window: int,
+    sharp_ratio: float,
+    rho: np.ndarray | None = None,
+    polygon: np.ndarray | None = None,
+) -> dict[str, np.ndarray]:
     """Everything about B curves (B, M, 2): the summary descriptors and the per-point radius of
-    curvature ``rho`` (B, M) and ``corner`` mask (B, M)."""
+    curvature ``rho`` (B, M) and ``corner`` mask (B, M). ``rho`` may be given (the radius of
+    curvature of the smooth curve the points sample); by default it is that of the spline through
+    the points, at the points. With ``polygon`` (V, 2) (B = 1 only), r_max is the distance from the
+    centre found on the curve to that polygon: the grain's own inscribed circle, when the curve is
+    the spline that follows it."""
     p = np.asarray(curves, dtype=np.float64)
     if p.ndim != 3 or p.shape[2] != 2:
         raise ShapeError(f"curves must be a (B, M, 2) array, got shape {p.shape}")
@@ -422,20 +494,26 @@ def _analyse(curves: np.ndarray, corner_window: int, sharp_ratio: float) -> dict
     if M < 3:
         raise ShapeError(f"a closed curve needs at least 3 points, got {M}")
     # Translation invariance up to round-off, and no precision loss far from the origin.
-    p = p - p.mean(axis=1, keepdims=True)
-    delta, h, m = _spline_system(p)
-    m1 = np.roll(m, -1, axis=1)
-    d1 = delta / h[..., None] - h[..., None] * (2.0 * m + m1) / 6.0  # spline derivative at the knots
+    shift = p.mean(axis=1, keepdims=True)
+    p = p - shift
+    spline = _Spline(p)
+    d1, d2 = spline.knot_derivatives()
     speed = np.hypot(d1[..., 0], d1[..., 1])
-    cross = d1[..., 0] * m[..., 1] - d1[..., 1] * m[..., 0]
+    cross = d1[..., 0] * d2[..., 1] - d1[..., 1] * d2[..., 0]
     area, ixx, iyy, ixy = _moments(p)
     orient = np.where(area >= 0.0, 1.0, -1.0)
     with np.errstate(divide="ignore", invalid="ignore"):
         kappa = orient[:, None] * cross / speed**3  # > 0 where the boundary is convex
-        rho = np.where(kappa != 0.0, 1.0 / np.abs(kappa), np.inf)
+        if rho is None:
+            rho = np.where(kappa != 0.0, 1.0 / np.abs(kappa), np.inf)
         tangent = d1 / speed[..., None]
     normal = orient[:, None, None] * np.stack([-tangent[..., 1], tangent[..., 0]], axis=-1)  # inward
-    r_max, centre = batch_inscribed_radius(p, normal)
+    r_max, centre = _inscribed(spline, orient, normal)
+    centre = centre + shift[:, 0]
+    if polygon is not None:
+        poly = np.asarray(polygon, dtype=np.float64)[None]
+        r_max, _ = _point_segment_distance(centre[:, None], poly)
+        r_max = np.where(_inside(centre[:, None], poly), r_max, 0.0)[:, 0]
     w = int(corner_window)
     if 2 * w + 1 >= M:
         window_min = rho.min(axis=1, keepdims=True)
@@ -451,7 +529,7 @@ def _analyse(curves: np.ndarray, corner_window: int, sharp_ratio: float) -> dict
     n_sharp = (corner & (ratio < sharp_ratio)).sum(axis=1)
     # The global minimum of rho is a window minimum, hence a corner whenever it is below r_max.
     min_ratio = ratio.min(axis=1)
-    A = _aspect_from_moments(ixx, iyy, ixy)
+    A = _aspect_from_moments(orient * ixx, orient * iyy, orient * ixy)  # moments carry the area's sign
     return {
         "R": R,
         "C": C,
@@ -498,21 +576,16 @@ def _spline_departure(knots: np.ndarray) -> np.ndarray:
     return np.hypot(*(mid - chord_mid)[0].T)
 
 
-def boundary_points(vertices: np.ndarray, n: int = N_POINTS) -> np.ndarray:
-    """The ``n`` points (n, 2) on the periodic cubic spline that follows polygon ``vertices`` (V, 2).
-
-    Knots start at the vertices; edges the spline leaves by more than ``SPLINE_TOLERANCE *
-    sqrt(area)`` get a knot at their midpoint, repeatedly (at most until edges are perimeter / (4n)
-    long); the points are then uniform in the spline's chord-length parameter, starting at vertex 0.
-    A polygon of exactly ``n`` evenly spaced vertices is returned as it is. Same winding as the input.
-    """
+def _refined_knots(vertices: np.ndarray, n: int) -> np.ndarray | None:
+    """Knots (K, 2) of the spline that follows polygon ``vertices``, or None when the polygon is
+    already ``n`` evenly spaced points (then those points are the ``n`` points themselves)."""
     v = _check_vertices(vertices)
     area = abs(polygon_area(v))
     if area == 0.0:
         raise ShapeError("polygon has zero area; give at least 3 vertices that are not collinear")
     edges = np.hypot(*(np.roll(v, -1, axis=0) - v).T)
     if len(v) == n and edges.max() <= EVEN_SPACING * edges.mean():
-        return v.copy()
+        return None
     tol = SPLINE_TOLERANCE * np.sqrt(area)
     min_edge = edges.sum() / (4.0 * n)
     knots = v
@@ -520,6 +593,10 @@ def boundary_points(vertices: np.ndarray, n: int = N_POINTS) -> np.ndarray:
         dep = _spline_departure(knots)
         e = np.hypot(*(np.roll(knots, -1, axis=0) - knots).T)
         split = (dep > tol) & (e > min_edge)
+        # Grade the knots: an edge more than twice as long as a neighbour is halved too, so that
+        # spacing changes gently where a straight side meets a finely sampled arc (abrupt
+        # changes of knot spacing there make the spline's curvature ring more).
+        split |= (e > GRADING * np.minimum(np.roll(e, 1), np.roll(e, -1))) & (e > min_edge)
         if not split.any():
             break
         mids = knots + 0.5 * (np.roll(knots, -1, axis=0) - knots)
@@ -529,7 +606,43 @@ def boundary_points(vertices: np.ndarray, n: int = N_POINTS) -> np.ndarray:
         out[pos] = knots
         out[pos[split] + 1] = mids[split]
         knots = out
-    return batch_spline(knots[None], n)[0]
+    return knots
+
+
+def _boundary_samples(vertices: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray | None]:
+    """The ``n`` points (n, 2) of `boundary_points` and the spline's radius of curvature (n,) at
+    them (None when the polygon is taken as the points: then the batched path computes it)."""
+    knots = _refined_knots(vertices, n)
+    if knots is None:
+        return _check_vertices(vertices).copy(), None
+    p = knots[None]
+    delta, h, m = _spline_system(p)
+    K = p.shape[1]
+    t = np.concatenate([[0.0], np.cumsum(h[0])[:-1]])
+    s = np.arange(int(n)) * (h[0].sum() / int(n))
+    seg = np.clip(np.searchsorted(t, s, side="right") - 1, 0, K - 1)
+    u = s - t[seg]
+    pos, d1 = _spline_eval(p, delta, h, m, seg[None], u[None])
+    m0, m1 = m[0, seg], m[0, (seg + 1) % K]
+    d2 = m0 + (m1 - m0) * (u / h[0, seg])[:, None]
+    d1 = d1[0]
+    cross = d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]
+    with np.errstate(divide="ignore"):
+        rho = np.hypot(d1[:, 0], d1[:, 1]) ** 3 / np.abs(cross)
+    return pos[0], rho
+
+
+def boundary_points(vertices: np.ndarray, n: int = N_POINTS) -> np.ndarray:
+    """The ``n`` points (n, 2) on the periodic cubic spline that follows polygon ``vertices`` (V, 2).
+
+    Knots start at the vertices; edges the spline leaves by more than ``SPLINE_TOLERANCE *
+    sqrt(area)`` get a knot at their midpoint, repeatedly (at most until edges are perimeter / (4n)
+    long); the points are then uniform in the spline's chord-length parameter, starting at vertex 0,
+    and the radius of curvature used for R is that spline's at those points. A polygon of exactly
+    ``n`` evenly spaced vertices (largest edge at most ``EVEN_SPACING`` times the mean) is returned
+    as it is. Same winding as the input.
+    """
+    return _boundary_samples(vertices, n)[0]
 
 
 def describe(
@@ -546,8 +659,14 @@ def describe(
     C and A are exact for the polygon (hull and second moments of its vertices); R, r_max and the
     corners come from the ``n_points`` spline points (`boundary_points`).
     """
-    pts = boundary_points(grain.vertices, n_points)
-    d = _analyse(pts[None], corner_window, sharp_ratio)
+    pts, rho = _boundary_samples(grain.vertices, n_points)
+    d = _analyse(
+        pts[None],
+        corner_window,
+        sharp_ratio,
+        rho=None if rho is None else rho[None],
+        polygon=None if rho is None else grain.vertices,
+    )
     area = float(grain.area)
     tensor = grain.second_moment
     A = float(_aspect_from_moments(tensor[0, 0], tensor[1, 1], tensor[0, 1]))

@@ -159,11 +159,12 @@ class Grain:
         return cls(vertices=np.ascontiguousarray(local), **resolution)  # type: ignore[arg-type]
 
     @classmethod
-    def from_curve(cls, control_points: np.ndarray, n_samples: int = 400, **resolution: object) -> Grain:
+    def from_curve(cls, control_points: np.ndarray, n_samples: int = 500, **resolution: object) -> Grain:
         """Grain bounded by the periodic interpolating cubic spline through ``control_points`` (K, 2).
 
         This is the smooth closed curve the genetic algorithm evolves (its 8 or 16 points); the
-        spline, parametrised by chord length, is sampled at ``n_samples`` points.
+        spline, parametrised by chord length, is sampled at ``n_samples`` points (default 500, the
+        points the descriptors use, so ``describe`` of the grain measures exactly this curve).
         """
         cp = _check_vertices(control_points)
         curve = periodic_spline(cp, n_samples)
@@ -291,31 +292,44 @@ def periodic_spline(control_points: np.ndarray, n_samples: int) -> np.ndarray:
 
 
 def read_polygon_csv(path: str) -> np.ndarray:
-    """Read a polygon file (one ``x,y`` vertex per line; '#' comments and an ``x,y`` header allowed).
+    """Read a polygon file: one ``x,y`` vertex per line (``;`` also separates; ``#`` starts a
+    comment; one header line such as ``x,y`` is allowed before the first vertex).
 
-    Raises `ShapeError` (a `UserError`) with a one-line reason for a missing or malformed file.
+    Returns the (V, 2) float64 vertices as written (NaN/inf are returned too: the caller validates).
+    Raises `ShapeError` (a `UserError`) with a one-line reason for a missing, unreadable or
+    malformed file.
     """
     import os
 
+    hint = "give a CSV with one x,y vertex per line"
     if not os.path.exists(path):
-        raise ShapeError(f"polygon file not found: {path} (give a CSV with one x,y vertex per line)")
+        raise ShapeError(f"polygon file not found: {path} ({hint})")
+    if not os.path.isfile(path):
+        raise ShapeError(f"polygon path is not a file: {path} ({hint})")
     rows = []
-    with open(path) as f:
-        for lineno, line in enumerate(f, 1):
-            text = line.split("#", 1)[0].strip()
-            if not text:
-                continue
-            parts = [p.strip() for p in text.replace(";", ",").split(",")]
-            if len(parts) != 2:
-                raise ShapeError(f"{path}:{lineno}: expected 'x,y', got {text!r}")
-            try:
-                rows.append((float(parts[0]), float(parts[1])))
-            except ValueError:
-                if lineno == 1 or not rows:
-                    continue  # header such as "x,y"
-                raise ShapeError(f"{path}:{lineno}: not a number in {text!r}") from None
+    header_seen = False
+    try:
+        with open(path, encoding="utf-8-sig") as f:
+            for lineno, line in enumerate(f, 1):
+                text = line.split("#", 1)[0].strip()
+                if not text:
+                    continue
+                parts = [p.strip() for p in text.replace(";", ",").split(",")]
+                if len(parts) != 2:
+                    raise ShapeError(f"{path}:{lineno}: expected 'x,y', got {text!r} ({hint})")
+                try:
+                    rows.append((float(parts[0]), float(parts[1])))
+                except ValueError:
+                    if not rows and not header_seen:
+                        header_seen = True  # a header such as "x,y"
+                        continue
+                    raise ShapeError(f"{path}:{lineno}: not a number in {text!r} ({hint})") from None
+    except UnicodeDecodeError:
+        raise ShapeError(f"{path}: not a text file ({hint})") from None
+    except OSError as err:
+        raise ShapeError(f"cannot read polygon file {path}: {err.strerror or err}") from None
     if not rows:
-        raise ShapeError(f"{path}: no vertices found (expected one x,y vertex per line)")
+        raise ShapeError(f"{path}: no vertices found ({hint})")
     return np.array(rows, dtype=np.float64)
 
 

@@ -116,8 +116,9 @@ def _fill_polygon(u: np.ndarray, v: np.ndarray, n: int) -> np.ndarray:
     return out
 
 
-def grains_to_images(grains: list[Grain], size: int = IMAGE_SIZE, grain_px: int = GRAIN_PX,
-                     antialias: int = 1) -> np.ndarray:
+def grains_to_images(
+    grains: list[Grain], size: int = IMAGE_SIZE, grain_px: int = GRAIN_PX, antialias: int = 1
+) -> np.ndarray:
     """:func:`grain_to_image` of each grain, stacked: (N, size, size) float32 in [0, 1]."""
     out = np.zeros((len(grains), size, size), dtype=np.float32)
     for n, g in enumerate(grains):
@@ -173,8 +174,10 @@ def image_to_polygon(
     white = img >= threshold
     labels, n_pieces = ndimage.label(white)  # default structure: 4-connectivity
     if n_pieces == 0:
-        raise BrokenImageError("empty", "image is empty: no pixel reaches the threshold "
-                               f"{threshold} (max grey level {img.max():.3f})")
+        raise BrokenImageError(
+            "empty",
+            f"image is empty: no pixel reaches the threshold {threshold} (max grey level {img.max():.3f})",
+        )
     areas = np.bincount(labels.ravel())[1:]
     main = int(np.argmax(areas))
     order = np.argsort(areas)[::-1]
@@ -200,8 +203,9 @@ def image_to_polygon(
     big = sorted((int(bg_areas[h]) for h in hole_ids if bg_areas[h] > hole_px), reverse=True)
     if big:
         raise BrokenImageError(
-            "hole", f"grain has {len(big)} hole(s) larger than {hole_px} px (areas {big} px); "
-            "a grain must be simply connected"
+            "hole",
+            f"grain has {len(big)} hole(s) larger than {hole_px} px (areas {big} px); "
+            "a grain must be simply connected",
         )
     holes = np.isin(bg_labels, hole_ids)[1:-1, 1:-1]
 
@@ -271,8 +275,9 @@ def image_to_grain(
     (``n_nodes``, ``ls_spacing``, ``meta``, ...). Raises `BrokenImageError` (a `ShapeError`) with
     the reason for an image that is not one clean grain.
     """
-    poly = image_to_polygon(image, m_per_px, threshold, debris_px, hole_px, min_area_px, smooth_px,
-                            n_vertices)
+    poly = image_to_polygon(
+        image, m_per_px, threshold, debris_px, hole_px, min_area_px, smooth_px, n_vertices
+    )
     return Grain.from_polygon(poly, **resolution)
 
 

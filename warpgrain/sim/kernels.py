@@ -38,6 +38,8 @@ NS = 4
 """Tangential-history slots per pair and per grain-wall pair (>= NP)."""
 GAP = 2
 """Penetrating nodes at most this many indices apart belong to the same patch."""
+LEHMER_Q = 12
+"""Order of the Lehmer mean that defines a patch's depth (see the `warpgrain.sim` docstring)."""
 
 STAT_VMAX = 0
 STAT_DISP = 1
@@ -73,6 +75,8 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
     ZERO = F(0.0)
     ONE = F(1.0)
     HALF = F(0.5)
+    FQ = F(LEHMER_Q)
+    FQ1 = F(LEHMER_Q + 1)
 
     @wp.struct
     class Geometry:
@@ -121,15 +125,27 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
 
     @wp.struct
     class Patches:
-        """Up to 2 * NP contact patches of one pair (direction 0 in [0, NP), direction 1 after)."""
+        """Up to 2 * NP contact patches of one pair (direction 0 in [0, NP), direction 1 after).
 
-        sw: V8  # sum of w * delta, m^2
-        px: V8  # sum of w * delta * x (world), m^3
+        Sums run over the penetrating nodes k of a patch with boundary share w, penetration d,
+        u = d / dmax, normal nu (direction of the force on the pair's first grain) and position r
+        relative to the centre of the grain owning the nodes. `finish_patches` turns them into
+        the patch depth delta_q (order-Q Lehmer mean of d), its gradient G, H and contact point.
+        """
+
+        sw: V8  # sum w d                      -> (unused after finish)
+        px: V8  # sum w d r                    -> contact point (world), m
         py: V8
-        nx: V8  # sum of w * delta * normal (world, on grain a of the pair), m^2
-        ny: V8
         dmax: V8  # deepest penetration, m
         ext: V8  # half length of the patch along the boundary, m
+        sq: V8  # sum w u^Q                    -> delta_q, m
+        sq1: V8  # sum w u^(Q+1)               -> delta_q / dmax
+        aqx: V8  # sum w u^Q nu                -> G = d delta_q / d x_a (force direction)
+        aqy: V8
+        amx: V8  # sum w u^(Q-1) nu
+        amy: V8
+        bq: V8  # sum w u^Q (r x nu)           -> H = d delta_q / d angle_a about the owner, m
+        bm: V8  # sum w u^(Q-1) (r x nu)
         cnt: I8  # number of penetrating nodes
         first: I8  # local index of the first node
         last: I8  # local index of the last node
@@ -166,31 +182,63 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
         return P
 
     @wp.func
-    def patch_add(P: Patches, s: int, wd: F, d: F, xw: V2, nw: V2):
+    def patch_rescale(P: Patches, s: int, new_max: F):
+        # the u-power sums are relative to dmax: rescale them when dmax grows
+        if P.dmax[s] > ZERO:
+            f = P.dmax[s] / new_max
+            fm = wp.pow(f, FQ - ONE)
+            fq = fm * f
+            P.sq[s] = P.sq[s] * fq
+            P.sq1[s] = P.sq1[s] * fq * f
+            P.aqx[s] = P.aqx[s] * fq
+            P.aqy[s] = P.aqy[s] * fq
+            P.bq[s] = P.bq[s] * fq
+            P.amx[s] = P.amx[s] * fm
+            P.amy[s] = P.amy[s] * fm
+            P.bm[s] = P.bm[s] * fm
+        P.dmax[s] = new_max
+        return P
+
+    @wp.func
+    def patch_add(P: Patches, s: int, w: F, d: F, r: V2, nw: V2):
+        if d > P.dmax[s]:
+            P = patch_rescale(P, s, d)
+        u = d / P.dmax[s]
+        um = wp.pow(u, FQ - ONE)
+        uq = um * u
+        rn = cross(r, nw)
+        wd = w * d
         P.sw[s] = P.sw[s] + wd
-        P.px[s] = P.px[s] + wd * xw[0]
-        P.py[s] = P.py[s] + wd * xw[1]
-        P.nx[s] = P.nx[s] + wd * nw[0]
-        P.ny[s] = P.ny[s] + wd * nw[1]
-        P.dmax[s] = wp.max(P.dmax[s], d)
+        P.px[s] = P.px[s] + wd * r[0]
+        P.py[s] = P.py[s] + wd * r[1]
+        P.sq[s] = P.sq[s] + w * uq
+        P.sq1[s] = P.sq1[s] + w * uq * u
+        P.aqx[s] = P.aqx[s] + w * uq * nw[0]
+        P.aqy[s] = P.aqy[s] + w * uq * nw[1]
+        P.amx[s] = P.amx[s] + w * um * nw[0]
+        P.amy[s] = P.amy[s] + w * um * nw[1]
+        P.bq[s] = P.bq[s] + w * uq * rn
+        P.bm[s] = P.bm[s] + w * um * rn
         P.cnt[s] = P.cnt[s] + 1
         return P
 
     @wp.func
     def patch_merge(P: Patches, dst: int, src: int):
+        m = wp.max(P.dmax[dst], P.dmax[src])
+        P = patch_rescale(P, dst, m)
+        P = patch_rescale(P, src, m)
         P.sw[dst] = P.sw[dst] + P.sw[src]
         P.px[dst] = P.px[dst] + P.px[src]
         P.py[dst] = P.py[dst] + P.py[src]
-        P.nx[dst] = P.nx[dst] + P.nx[src]
-        P.ny[dst] = P.ny[dst] + P.ny[src]
-        P.dmax[dst] = wp.max(P.dmax[dst], P.dmax[src])
+        P.sq[dst] = P.sq[dst] + P.sq[src]
+        P.sq1[dst] = P.sq1[dst] + P.sq1[src]
+        P.aqx[dst] = P.aqx[dst] + P.aqx[src]
+        P.aqy[dst] = P.aqy[dst] + P.aqy[src]
+        P.amx[dst] = P.amx[dst] + P.amx[src]
+        P.amy[dst] = P.amy[dst] + P.amy[src]
+        P.bq[dst] = P.bq[dst] + P.bq[src]
+        P.bm[dst] = P.bm[dst] + P.bm[src]
         P.cnt[dst] = P.cnt[dst] + P.cnt[src]
-        P.sw[src] = ZERO
-        P.px[src] = ZERO
-        P.py[src] = ZERO
-        P.nx[src] = ZERO
-        P.ny[src] = ZERO
-        P.dmax[src] = ZERO
         P.cnt[src] = 0
         return P
 
@@ -281,25 +329,39 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
                         P.first[base + cur] = kl
                 last_k = kl
                 P.last[base + cur] = kl
-                d = -phi
-                xw = xa + rot(ca, sa, p)
                 nw = rot(cb, sb, V2(gxv, gyv)) * sign
-                P = patch_add(P, base + cur, geo.node_w[k] * d, d, xw, nw)
+                P = patch_add(P, base + cur, geo.node_w[k], -phi, rot(ca, sa, p), nw)
         P = patches_close(P, base, cur, geo.t_node_count[ta], geo.t_h_node[ta])
         return P, tests, samples
 
     @wp.func
-    def finish_patches(P: Patches, n_patch: int):
-        """Turn sums into point / unit normal; drop empty or degenerate patches (cnt = 0)."""
+    def finish_patches(P: Patches, n_patch: int, x0: V2, x1: V2):
+        """Sums -> delta_q (sq), delta_q / dmax (sq1), G (aqx, aqy), H (bq), contact point (px,
+        py, world). Patches s < NP were formed by the grain at x0, the others by the grain at x1.
+        Degenerate patches get cnt = 0."""
         for s in range(n_patch):
             if P.cnt[s] > 0:
-                w = P.sw[s]
-                nn = wp.sqrt(P.nx[s] * P.nx[s] + P.ny[s] * P.ny[s])
-                if w > ZERO and nn > ZERO:
-                    P.px[s] = P.px[s] / w
-                    P.py[s] = P.py[s] / w
-                    P.nx[s] = P.nx[s] / nn
-                    P.ny[s] = P.ny[s] / nn
+                if P.sw[s] > ZERO and P.sq[s] > ZERO:
+                    xo = x0
+                    if s >= NP:
+                        xo = x1
+                    inv = ONE / P.sq[s]
+                    rr = P.sq1[s] * inv
+                    gx = (FQ1 * P.aqx[s] - FQ * rr * P.amx[s]) * inv
+                    gy = (FQ1 * P.aqy[s] - FQ * rr * P.amy[s]) * inv
+                    hh = (FQ1 * P.bq[s] - FQ * rr * P.bm[s]) * inv
+                    if gx * gx + gy * gy > ZERO:
+                        P.sq1[s] = rr
+                        P.sq[s] = rr * P.dmax[s]
+                        P.aqx[s] = gx
+                        P.aqy[s] = gy
+                        P.bq[s] = hh
+                        P.px[s] = xo[0] + P.px[s] / P.sw[s]
+                        P.py[s] = xo[1] + P.py[s] / P.sw[s]
+                        P.amx[s] = xo[0]  # remember the owner's centre
+                        P.amy[s] = xo[1]
+                    else:
+                        P.cnt[s] = 0
                 else:
                     P.cnt[s] = 0
         return P
@@ -315,41 +377,83 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
                         dy = P.py[s] - P.py[r]
                         lim = P.ext[s] + P.ext[r]
                         if dx * dx + dy * dy < lim * lim:
-                            if P.dmax[s] > P.dmax[r]:
+                            if P.sq[s] > P.sq[r]:
                                 P.cnt[r] = 0
                             else:
                                 P.cnt[s] = 0
         return P
 
     @wp.func
-    def contact_force(
+    def patch_force(
         law: Law,
-        d: F,
-        n: V2,
-        vr: V2,
+        P: Patches,
+        s: int,
+        xa: V2,
+        xb: V2,
+        va: V2,
+        vb: V2,
+        wa: F,
+        wb: F,
         xi_old: F,
         m_eff: F,
         dt: F,
     ):
-        """Force on the first body of a contact (depth d, unit normal n towards it, relative
-        velocity vr of its contact point) and the new tangential spring elongation xi."""
-        vn = wp.dot(vr, n)
-        cn = F(2.0) * law.zeta_n * wp.sqrt(m_eff * law.k_n)
-        fn = law.k_n * d - cn * vn
-        f = n * fn
+        """Force of patch s on body a (the pair's first grain), torques on a and b, and the new
+        tangential spring elongation xi.
+
+        Normal: U = k_n delta_q^2 / 2 with a Rayleigh dashpot on d(delta_q)/dt, so the node forces
+        are (k_n delta_q + c rate) G distributed as the gradient of delta_q; c = 2 zeta sqrt(m k)
+        / (delta_q / dmax) keeps the restitution at e_n whether one or many nodes carry the
+        contact. Friction acts at the contact point."""
+        dq = P.sq[s]
+        G = V2(P.aqx[s], P.aqy[s])
+        H = P.bq[s]
+        xo = V2(P.amx[s], P.amy[s])
+        c = V2(P.px[s], P.py[s])
+        # relative velocity field u(x) = v_a(x) - v_b(x) at the owner's centre; spin difference
+        uo = (va + perp(wa, xo - xa)) - (vb + perp(wb, xo - xb))
+        rate = -(wp.dot(uo, G) + (wa - wb) * H)
+        cn = F(2.0) * law.zeta_n * wp.sqrt(m_eff * law.k_n) / P.sq1[s]
+        mag = law.k_n * dq + cn * rate
+        f = G * mag
+        tq_a = mag * (H + cross(xo - xa, G))
+        tq_b = -mag * (H + cross(xo - xb, G))
         xi = ZERO
         if wp.static(FRICTION):
+            ra = c - xa
+            rb = c - xb
+            vr = (va + perp(wa, ra)) - (vb + perp(wb, rb))
+            gl = wp.length(G)
+            n = G / gl
             t = V2(-n[1], n[0])
             vt = wp.dot(vr, t)
             xi = xi_old + vt * dt
             cs = F(2.0) * law.zeta_s * wp.sqrt(m_eff * law.k_s)
             ft = -law.k_s * xi - cs * vt
-            cap = law.mu * law.k_n * d
+            cap = law.mu * law.k_n * dq * gl
             if wp.abs(ft) > cap:
                 ft = wp.sign(ft) * cap
                 xi = -(ft + cs * vt) / law.k_s
-            f = f + t * ft
-        return f, xi
+            f_t = t * ft
+            f = f + f_t
+            tq_a = tq_a + cross(ra, f_t)
+            tq_b = tq_b - cross(rb, f_t)
+        return f, tq_a, tq_b, xi, c
+
+    @wp.func
+    def match_slot(old_flags: int, claimed: int, old_px: V4, old_py: V4, pl: V2, tol: F):
+        """History slot whose stored contact point (body frame) is nearest to pl within tol; -1 if none."""
+        best = int(-1)
+        bestd = tol * tol
+        for q in range(NS):
+            if (old_flags >> q) & 1 == 1 and (claimed >> q) & 1 == 0:
+                ex = old_px[q] - pl[0]
+                ey = old_py[q] - pl[1]
+                dd = ex * ex + ey * ey
+                if dd < bestd:
+                    bestd = dd
+                    best = q
+        return best
 
     @wp.kernel(module="unique", enable_backward=False)
     def pair_forces(
@@ -393,10 +497,10 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
         P = patches_new()
         P, t0, s0 = scan_nodes(P, 0, geo, ti, tj, xi_, ci, si, xj_, cj, sj, ONE)
         P, t1, s1 = scan_nodes(P, NP, geo, tj, ti, xj_, cj, sj, xi_, ci, si, -ONE)
-        P = finish_patches(P, 2 * NP)
+        P = finish_patches(P, 2 * NP, xi_, xj_)
         P = dedupe(P)
 
-        # old history (read before writing: the update is in place)
+        # old history (read all before writing: the update is in place)
         old_flags = int(0)
         old_xi = V4()
         old_px = V4()
@@ -425,38 +529,22 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
         dmax = ZERO
         for s in range(2 * NP):
             if P.cnt[s] > 0 and m < NS:
-                c = V2(P.px[s], P.py[s])
-                n = V2(P.nx[s], P.ny[s])
-                d = P.dmax[s]
-                dmax = wp.max(dmax, d)
-                r_i = c - xi_
-                r_j = c - xj_
-                vr = (vi + perp(wi, r_i)) - (vj + perp(wj, r_j))
+                dmax = wp.max(dmax, P.dmax[s])
                 xi_old = ZERO
                 pl = V2()
                 if wp.static(FRICTION):
-                    pl = rot_t(ci, si, r_i)
-                    tol = P.ext[s] + geo.t_h_node[ti]
-                    best = int(-1)
-                    bestd = tol * tol
-                    for q in range(NS):
-                        if (old_flags >> q) & 1 == 1 and (claimed >> q) & 1 == 0:
-                            ex = old_px[q] - pl[0]
-                            ey = old_py[q] - pl[1]
-                            dd = ex * ex + ey * ey
-                            if dd < bestd:
-                                bestd = dd
-                                best = q
+                    pl = rot_t(ci, si, V2(P.px[s], P.py[s]) - xi_)
+                    best = match_slot(old_flags, claimed, old_px, old_py, pl, P.ext[s] + geo.t_h_node[ti])
                     if best >= 0:
                         claimed = claimed | (1 << best)
                         xi_old = old_xi[best]
-                f, xi_new = contact_force(law, d, n, vr, xi_old, m_eff, dt)
+                f, ta, tb, xi_new, c = patch_force(law, P, s, xi_, xj_, vi, vj, wi, wj, xi_old, m_eff, dt)
                 if wp.static(FRICTION):
                     h_xi[p, m] = xi_new
                     h_pt[p, m] = pl
                 f_i = f_i + f
-                tq_i = tq_i + cross(r_i, f)
-                tq_j = tq_j - cross(r_j, f)
+                tq_i = tq_i + ta
+                tq_j = tq_j + tb
                 m += 1
         h_flags[p] = (1 << m) - 1
         if m > 0:
@@ -523,9 +611,9 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
                 if wp.dot(xc - pw, nw) >= geo.chunk_radius[ch]:
                     continue
                 for k in range(geo.chunk_begin[ch], geo.chunk_end[ch]):
-                    xw = x + rot(c, s, geo.node_pos[k])
+                    r = rot(c, s, geo.node_pos[k])
                     tests += 1
-                    phi = wp.dot(xw - pw, nw)
+                    phi = wp.dot(x + r - pw, nw)
                     if phi >= ZERO:
                         continue
                     kl = k - node0
@@ -535,9 +623,9 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
                             P.first[cur] = kl
                     last_k = kl
                     P.last[cur] = kl
-                    P = patch_add(P, cur, geo.node_w[k] * (-phi), -phi, xw, nw)
+                    P = patch_add(P, cur, geo.node_w[k], -phi, r, nw)
             P = patches_close(P, 0, cur, geo.t_node_count[t], h_node)
-            P = finish_patches(P, NP)
+            P = finish_patches(P, NP, x, x)
 
             old_flags = int(0)
             old_xi = V4()
@@ -555,35 +643,21 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
             m = int(0)
             for sp in range(NP):
                 if P.cnt[sp] > 0:
-                    cp = V2(P.px[sp], P.py[sp])
-                    d = P.dmax[sp]
-                    dmax = wp.max(dmax, d)
-                    r = cp - x
-                    vr = v + perp(w, r)
+                    dmax = wp.max(dmax, P.dmax[sp])
                     xi_old = ZERO
                     pl = V2()
                     if wp.static(FRICTION):
-                        pl = rot_t(c, s, r)
-                        tol = P.ext[sp] + h_node
-                        best = int(-1)
-                        bestd = tol * tol
-                        for q in range(NS):
-                            if (old_flags >> q) & 1 == 1 and (claimed >> q) & 1 == 0:
-                                ex = old_px[q] - pl[0]
-                                ey = old_py[q] - pl[1]
-                                dd = ex * ex + ey * ey
-                                if dd < bestd:
-                                    bestd = dd
-                                    best = q
+                        pl = rot_t(c, s, V2(P.px[sp], P.py[sp]) - x)
+                        best = match_slot(old_flags, claimed, old_px, old_py, pl, P.ext[sp] + h_node)
                         if best >= 0:
                             claimed = claimed | (1 << best)
                             xi_old = old_xi[best]
-                    f, xi_new = contact_force(law, d, nw, vr, xi_old, m_eff, dt)
+                    f, ta, tb, xi_new, cp = patch_force(law, P, sp, x, x, v, V2(), w, ZERO, xi_old, m_eff, dt)
                     if wp.static(FRICTION):
                         w_xi[slot, m] = xi_new
                         w_pt[slot, m] = pl
                     f_tot = f_tot + f
-                    tq_tot = tq_tot + cross(r, f)
+                    tq_tot = tq_tot + ta
                     m += 1
             w_flags[slot] = (1 << m) - 1
             n_contacts += m

@@ -329,6 +329,7 @@ class DaskExecutor(Executor):
         if n_workers is not None and n_workers < 1:
             raise UserError(f"n_workers must be >= 1, got {n_workers}")
         self._cluster = None
+        self._config: Any = None
         if scheduler:
             try:
                 self._client = Client(scheduler, timeout=connect_timeout_s, set_as_default=False)
@@ -338,6 +339,11 @@ class DaskExecutor(Executor):
                     f"(`dask scheduler` / dask-jobqueue) or drop --scheduler to use local processes"
                 ) from err
         else:
+            # LocalCluster closes a nanny whose worker stays unregistered for lost-worker-timeout
+            # (read when a worker is lost, so hold the setting while the cluster lives): a worker
+            # that a bad task kills again and again would be culled for good, and a task waiting
+            # for a worker would wait forever. Our nannies restart their workers; let them.
+            self._config = dask.config.set({"distributed.deploy.lost-worker-timeout": "7 days"})
             # Spawned, single-threaded workers: the same isolation as the local backend.
             with dask.config.set({"distributed.worker.multiprocessing-method": "spawn"}):
                 self._cluster = LocalCluster(
@@ -401,6 +407,7 @@ class DaskExecutor(Executor):
                 refill()
                 if not inflight:
                     break
+                self._wait_ready(ac)
                 fut = next(ac)
                 _, task, alone = inflight.pop(fut.key)
                 outcome: Any
@@ -430,6 +437,22 @@ class DaskExecutor(Executor):
                 if futs:
                     self._client.cancel(futs)
 
+    def _wait_ready(self, ac: Any, warn_after_s: float = 60.0) -> None:
+        # Block until a future is done, saying so when the cluster has no worker at all (a
+        # dask-jobqueue cluster waiting for its jobs, or workers that died and did not return).
+        t0 = last = time.monotonic()
+        while not ac.has_ready():
+            time.sleep(0.02)
+            now = time.monotonic()
+            if now - last >= warn_after_s:
+                last = now
+                if not self._client.nthreads():
+                    logging.getLogger(__name__).warning(
+                        "no Dask worker connected to %s for %.0f s; waiting for workers",
+                        self._client.scheduler.address,
+                        now - t0,
+                    )
+
     def close(self) -> None:
         if self._client is not None:
             self._client.close()
@@ -437,6 +460,9 @@ class DaskExecutor(Executor):
         if self._cluster is not None:
             self._cluster.close()
             self._cluster = None
+        if self._config is not None:
+            self._config.__exit__(None, None, None)
+            self._config = None
 
 
 def make_executor(

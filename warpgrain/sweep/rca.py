@@ -44,6 +44,7 @@ __all__ = [
     "run_rca_sweep",
     "shape_id",
     "sweeps_in",
+    "task_metadata",
 ]
 
 #: Version of the record `rca_task` returns; part of every config hash (bump on a change).
@@ -246,23 +247,27 @@ def rca_task(payload: dict) -> dict:
         dtype=payload["dtype"],
     )
     record = {k: v for k, v in result.items() if k not in _DROP}
-    R, C, A = payload["target"]
-    record.update(
-        {
-            "R_target": R,
-            "C_target": C,
-            "A_target": A,
-            "point": payload["point"],
-            "repeat": payload["repeat"],
-            "realisations": [int(r.realisation) for r in records],
-            "n_shapes": len(records),
-            "R_mean": float(np.mean([r.R for r in records])),
-            "C_mean": float(np.mean([r.C for r in records])),
-            "A_mean": float(np.mean([r.A for r in records])),
-            "sweep": payload["sweep"],
-        }
-    )
+    record.update(task_metadata(payload))
     return record
+
+
+def task_metadata(payload: dict) -> dict:
+    """The fields every rca record carries besides the measurement (see `rca_task`)."""
+    records = payload["records"]
+    R, C, A = payload["target"]
+    return {
+        "R_target": R,
+        "C_target": C,
+        "A_target": A,
+        "point": payload["point"],
+        "repeat": payload["repeat"],
+        "realisations": [int(r.realisation) for r in records],
+        "n_shapes": len(records),
+        "R_mean": float(np.mean([r.R for r in records])),
+        "C_mean": float(np.mean([r.C for r in records])),
+        "A_mean": float(np.mean([r.A for r in records])),
+        "sweep": payload["sweep"],
+    }
 
 
 def run_rca_sweep(

@@ -10,7 +10,8 @@ or on synthetic shapes:
 - ``"synthetic:N"`` (or ``"synthetic:N:SEED"``): N random smooth grains from :func:`synthetic_grains`;
 - a SQLite library file (``warpgrain.clone.library``, e.g. ``data/vae_train/train.sqlite``): its
   converged grains, rebuilt with ``record_to_grain``;
-- a directory: every ``*.csv`` polygon file under it (recursively, sorted by path);
+- a directory: the converged grains of every ``*.sqlite`` library under it, then every ``*.csv``
+  polygon file (recursively, each kind sorted by path);
 - a ``*.csv`` file: that one polygon;
 - a ``*.npz`` file with an ``images`` array (N, 64, 64): ready images, used as they are.
 
@@ -162,11 +163,14 @@ def source_images(source: str) -> tuple[np.ndarray, str]:
         raise UserError(f"data source not found: {source} (give synthetic:N, a library .sqlite file, "
                         "a directory of polygon CSVs, a polygon .csv or an images .npz)")
     if path.is_dir():
+        libs = sorted(p for p in path.rglob("*.sqlite") if _is_sqlite(p))
         files = sorted(path.rglob("*.csv"))
-        if not files:
-            raise UserError(f"no *.csv polygon files under {path}")
-        grains = [Grain.from_polygon(read_polygon_csv(str(f))) for f in files]
-        return grains_to_uint8(grains), f"{len(files)} polygons under {path}"
+        if not files and not libs:
+            raise UserError(f"no *.csv polygon files or *.sqlite libraries under {path}")
+        grains = [g for lib in libs for g in _library_grains(lib)]
+        grains += [Grain.from_polygon(read_polygon_csv(str(f))) for f in files]
+        return grains_to_uint8(grains), f"{len(grains)} grains under {path} ({len(libs)} libraries, " \
+            f"{len(files)} polygon files)"
     if path.suffix == ".csv":
         return grains_to_uint8([Grain.from_polygon(read_polygon_csv(str(path)))]), str(path)
     if path.suffix == ".npz":
@@ -199,26 +203,33 @@ def sources_key(sources: Sequence[str]) -> str:
     parts = []
     for s in sources:
         p = Path(s)
-        if not s.startswith("synthetic") and p.exists():
-            st = p.stat()
-            parts.append(f"{p.resolve()}|{st.st_size}|{int(st.st_mtime)}")
-        else:
+        if s.startswith("synthetic") or not p.exists():
             parts.append(s)
+            continue
+        files = sorted(p.rglob("*")) if p.is_dir() else [p]
+        for f in files:
+            if f.is_file():
+                st = f.stat()
+                parts.append(f"{f.resolve()}|{st.st_size}|{st.st_mtime_ns}")
     return hashlib.sha256(json.dumps(parts).encode()).hexdigest()[:16]
 
 
 def load_images(
-    sources: Sequence[str], cache: str | os.PathLike | None = None
+    sources: Sequence[str], cache: str | os.PathLike | None = None, keep_cache: bool = False
 ) -> tuple[np.ndarray, list[str]]:
     """All images of ``sources`` in order: (N, 64, 64) uint8 in {0, 1}, and one description per
     source. With ``cache`` (an .npz path) the images are read from it when it was written for the
-    same sources, and written to it (atomically) otherwise."""
+    same sources (same strings, and files unchanged since), and written to it (atomically)
+    otherwise. ``keep_cache``: accept a cache written for the same source strings even if a file
+    changed since (a resumed training run must see the images it started with, even while the
+    library it reads is still growing)."""
     if not sources:
         raise UserError("no training data: give at least one --data source (e.g. synthetic:10000)")
     key = sources_key(sources)
     if cache is not None and Path(cache).exists():
         with np.load(cache, allow_pickle=False) as z:
-            if str(z["key"]) == key:
+            same_names = "sources" in z and [str(s) for s in z["sources"]] == [str(s) for s in sources]
+            if str(z["key"]) == key or (keep_cache and same_names):
                 bits = z["bits"]
                 n = int(z["n"])
                 flat = np.unpackbits(bits, count=n * IMAGE_SIZE * IMAGE_SIZE)
@@ -233,7 +244,7 @@ def load_images(
     if cache is not None:
         tmp = f"{cache}.tmp{os.getpid()}.npz"
         np.savez_compressed(tmp, key=key, n=len(images), bits=np.packbits(images.ravel()),
-                            descriptions=np.array(descriptions))
+                            descriptions=np.array(descriptions), sources=np.array([str(s) for s in sources]))
         os.replace(tmp, cache)
     return images, descriptions
 

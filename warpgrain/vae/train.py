@@ -12,7 +12,11 @@ A run lives in one directory (``--out``):
   meta with the settings, timings, held-out IoU and the S-grid validity count), what
   `warpgrain.vae.latent.load_pretrained` reads. ``export`` copies it elsewhere (``data/vae/vae.pt``).
 
-Optimiser: Adam (lr 1e-3, batch 64 by default), cosine learning-rate decay to 5% over the epochs.
+Optimiser: Adam, cosine learning-rate decay to 5% over the epochs. Defaults (lr 2e-3, batch 32)
+were chosen on this project's 2-core CPU box: with lr 1e-3 and batch 64 a few thousand steps leave
+the VAE using only 2 latent directions (posterior collapse: blurry ellipses, and a plane S along
+which nothing changes); twice the steps at twice the rate give 6 active directions and the paper's
+variety of shapes in S within the same CPU time (see the issue report for the runs).
 Augmentation (default on): each training image is flipped left-right and/or up-down with p = 0.5;
 a flipped image is still a valid paper-style image (principal axis horizontal, centroid centred),
 and the GA frame's choice between those four orientations is arbitrary anyway.
@@ -48,18 +52,22 @@ class TrainConfig:
 
     sources: list[str] = field(default_factory=lambda: ["synthetic:10000"])
     """Data sources (see `warpgrain.vae.data`), concatenated in order."""
-    width: float = 0.5
-    """Width multiplier of the network (1.0 = the paper's 19.6 M parameters)."""
+    width: float = 0.25
+    """Width multiplier of the network (1.0 = the paper's 19.6 M parameters; 0.25 = 1.2 M, what
+    trains in ~20 min on 2 shared CPU cores)."""
     latent_dim: int = 20
     """d."""
     epochs: int = 30
     """Passes over the training split."""
-    batch_size: int = 64
+    batch_size: int = 32
     """Images per optimiser step."""
-    lr: float = 1e-3
+    lr: float = 2e-3
     """Adam learning rate at the start (cosine decay to 5% of it at the end)."""
     beta: float = 1.0
     """Weight of the KL term (1 = the paper's eq. 5)."""
+    kl_warmup: int = 0
+    """Epochs over which the KL weight ramps linearly from 0 to ``beta`` (0 = none, the paper's loss
+    from the start); a ramp keeps the encoder from settling early on a few latent directions."""
     held_out: float = 0.1
     """Fraction of the images kept out of training for evaluation."""
     seed: int = 0
@@ -78,6 +86,7 @@ class TrainConfig:
             (self.batch_size >= 1, f"batch size must be >= 1, got {self.batch_size}"),
             (math.isfinite(self.lr) and self.lr > 0, f"learning rate must be > 0, got {self.lr}"),
             (math.isfinite(self.beta) and self.beta >= 0, f"beta must be >= 0, got {self.beta}"),
+            (self.kl_warmup >= 0, f"kl_warmup must be >= 0 epochs, got {self.kl_warmup}"),
             (0.0 < self.held_out < 1.0, f"held-out fraction must be in (0, 1), got {self.held_out}"),
             (self.threads is None or self.threads >= 1, f"threads must be >= 1, got {self.threads}"),
         ]
@@ -111,6 +120,13 @@ def _atomic_write_text(text: str, path: Path) -> None:
 def _lr_at(config: TrainConfig, epoch: int) -> float:
     lo = 0.05 * config.lr
     return lo + 0.5 * (config.lr - lo) * (1.0 + math.cos(math.pi * epoch / config.epochs))
+
+
+def _beta_at(config: TrainConfig, epoch: int, step: int, steps: int) -> float:
+    """KL weight at ``step`` of ``epoch``: linear ramp over the first ``kl_warmup`` epochs."""
+    if config.kl_warmup <= 0:
+        return config.beta
+    return config.beta * min(1.0, (epoch + (step + 1) / steps) / config.kl_warmup)
 
 
 def _epoch_batches(config: TrainConfig, epoch: int, n_train: int) -> tuple[np.ndarray, np.ndarray]:
@@ -203,7 +219,9 @@ def train(config: TrainConfig, out_dir: str | os.PathLike, export: str | os.Path
     torch.set_num_threads(threads)
 
     t_data = time.perf_counter()
-    images_u8, descriptions = load_images(config.sources, cache=out / "dataset.npz")
+    ckpt_path = out / CHECKPOINT
+    images_u8, descriptions = load_images(config.sources, cache=out / "dataset.npz",
+                                          keep_cache=ckpt_path.exists())
     data_s = time.perf_counter() - t_data
     if len(images_u8) < 2:
         raise UserError(f"need at least 2 training images, the sources give {len(images_u8)}")
@@ -213,11 +231,15 @@ def train(config: TrainConfig, out_dir: str | os.PathLike, export: str | os.Path
 
     torch.manual_seed(config.seed)
     model = ShapeVAEModel(VAEConfig(latent_dim=config.latent_dim, width=config.width))
+    # Start the output at the data's mean grey level (log-odds) instead of 0.5: Adam moves a bias by
+    # ~lr per step, so from 0 the first few hundred steps would be spent just darkening the image.
+    mean_px = float(np.clip(images_u8[train_idx].mean(), 1e-3, 1 - 1e-3))
+    with torch.no_grad():
+        model.decoder.deconv[-1].bias.fill_(math.log(mean_px / (1.0 - mean_px)))
     opt = torch.optim.Adam(model.parameters(), lr=config.lr)
     history: list[dict[str, float]] = []
     start_epoch = 0
     train_s = 0.0
-    ckpt_path = out / CHECKPOINT
     if ckpt_path.exists():
         ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=True)
         saved = json.loads(ckpt["config"])
@@ -255,7 +277,7 @@ def train(config: TrainConfig, out_dir: str | os.PathLike, export: str | os.Path
             x = x_all[torch.from_numpy(train_idx[sel])].float()
             x = _apply_flips(x, flips[sel])
             logits, mu, log_sigma = model(x, generator=gen)
-            loss, _, _ = vae_loss(logits, x, mu, log_sigma, config.beta)
+            loss, _, _ = vae_loss(logits, x, mu, log_sigma, _beta_at(config, epoch, s, steps))
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -267,6 +289,7 @@ def train(config: TrainConfig, out_dir: str | os.PathLike, export: str | os.Path
         epoch_s = time.perf_counter() - t0
         train_s += epoch_s
         history.append({"epoch": epoch + 1, "train_loss": run_loss / n_train, "test_loss": ev["loss"],
+                        "beta": _beta_at(config, epoch, steps - 1, steps),
                         "test_recon": ev["recon"], "test_kl": ev["kl"], "test_iou": ev["iou"],
                         "lr": _lr_at(config, epoch), "epoch_s": epoch_s})
         _atomic_torch_save({"model": model.state_dict(), "optimizer": opt.state_dict(), "epoch": epoch + 1,
