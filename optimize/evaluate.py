@@ -38,6 +38,7 @@ def evaluate_point(evaluator: Evaluator, z: Sequence[float], record_path: str | 
     would fail every point) and KeyboardInterrupt do propagate."""
     zz = np.asarray(z, dtype=np.float64)
     t0 = time.perf_counter()
+    c0 = time.process_time()
     try:
         metrics = dict(evaluator(zz, record_path))
     except ShapeError as err:
@@ -67,6 +68,9 @@ def evaluate_point(evaluator: Evaluator, z: Sequence[float], record_path: str | 
     if record_path and os.path.exists(record_path):
         metrics["rrd"] = record_path
     metrics["eval_wall_s"] = time.perf_counter() - t0
+    # CPU seconds of this process: on a shared, oversubscribed machine the wall time above says
+    # more about the neighbours than about the evaluation (Warp's CPU kernels use one thread).
+    metrics["eval_cpu_s"] = time.process_time() - c0
     return metrics
 
 

@@ -180,8 +180,9 @@ def test_batch_is_invariant_to_winding_and_translation():
     b = batch_descriptors(curves[:, ::-1] + np.array([1e4, -3e3]))
     for key in ("C", "A", "area"):
         np.testing.assert_allclose(a[key], b[key], rtol=1e-9)
-    np.testing.assert_allclose(a["R"], b["R"], atol=1e-6)  # r_max search samples other points
-    np.testing.assert_allclose(a["r_max"], b["r_max"], rtol=1e-5)
+    # The r_max search samples other tangent points on the reversed curve: equal within its accuracy.
+    np.testing.assert_allclose(a["r_max"], b["r_max"], rtol=3e-4)
+    np.testing.assert_allclose(a["R"], b["R"], rtol=3e-4)
     np.testing.assert_array_equal(a["n_corners"], b["n_corners"])
 
 

@@ -288,3 +288,17 @@ def test_map_orders_and_serial_outcomes() -> None:
         out = ex.map(cheap_task, payloads)
     assert isinstance(out[1], ValueError)
     assert out[0] == cheap_task({"shape_id": "s", "seed": 0}) and out[2]["phi"] != out[0]["phi"]
+
+
+def unstorable_task(payload: dict) -> dict:
+    """Returns a record the store cannot hold (a set) for odd seeds."""
+    return {"seed": payload["seed"], "bad": {1, 2}} if payload["seed"] % 2 else {"seed": payload["seed"]}
+
+
+def test_unstorable_result_is_a_logged_failure_not_a_crash(tmp_path: Path) -> None:
+    tasks = make_tasks(4)
+    with ResultStore(tmp_path / "s.sqlite", kind="test") as store, make_executor("serial") as ex:
+        summary = run_tasks(unstorable_task, tasks, store, ex, progress=False)
+        assert (summary.done, summary.failed) == (2, 2)
+        assert all("TypeError" in msg for _, msg in summary.failures)
+        assert {k.seed for k in store.keys()} == {0, 2} and len(store.failures()) == 2

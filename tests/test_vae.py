@@ -104,7 +104,11 @@ def test_sources_and_cache(tmp_path):
     assert imgs.shape == (8, 64, 64) and len(desc) == 2 and cache.exists()
     again, _ = load_images([str(d), "synthetic:5:1"], cache=cache)
     assert np.array_equal(imgs, again)
-    other, _ = load_images(["synthetic:5:1"], cache=cache)  # other sources: cache rebuilt
+    # A source file changes (a library still growing): rebuilt, unless a resumed run keeps its images.
+    write_polygon_csv(str(d / "g3.csv"), np.column_stack([np.cos(t), 0.2 * np.sin(t)]))
+    assert len(load_images([str(d), "synthetic:5:1"], cache=cache, keep_cache=True)[0]) == 8
+    assert len(load_images([str(d), "synthetic:5:1"], cache=cache)[0]) == 9
+    other, _ = load_images(["synthetic:5:1"], cache=cache, keep_cache=True)  # other sources: rebuilt
     assert np.array_equal(other, imgs[3:])
     np.savez(tmp_path / "imgs.npz", images=imgs[:2].astype(np.float32))
     assert np.array_equal(source_images(str(tmp_path / "imgs.npz"))[0], imgs[:2])
@@ -125,7 +129,7 @@ def test_split_is_disjoint_and_seeded():
 # =============================================================================== training
 def tiny(**kw):
     base = dict(sources=["synthetic:96:2"], width=0.125, epochs=4, batch_size=16, lr=5e-3, held_out=1 / 6,
-                seed=5, progress=False)
+                seed=5, progress=False, threads=1)
     base.update(kw)
     return TrainConfig(**base)
 
@@ -267,3 +271,24 @@ def test_cli_vae_commands(tiny_vae, tmp_path):
     res = runner.invoke(app, ["vae", "encode", str(poly), "--weights", str(tiny_vae)])
     assert res.exit_code == 0, res.output
     assert len(json.loads(res.stdout)["z_L"]) == 20
+
+
+def test_cli_vae_train_and_errors(tmp_path):
+    from warpgrain.cli import app
+
+    runner = CliRunner()
+    out = tmp_path / "run"
+    args = ["vae", "train", "--out", str(out), "--data", "synthetic:24:4", "--width", "0.125",
+            "--epochs", "1", "--threads", "1", "--no-progress", "--export", str(tmp_path / "exported.pt")]
+    res = runner.invoke(app, args)
+    assert res.exit_code == 0, res.output
+    summary = json.loads(res.stdout[res.stdout.index("{"):])
+    assert summary["finished"] and summary["n_images"] == 24 and summary["config"]["batch_size"] == 32
+    assert (out / "loss.png").exists() and (tmp_path / "exported.pt").exists()
+    assert json.loads((tmp_path / "exported.json").read_text())["n_images"] == 24
+    assert (tmp_path / "exported_loss.png").exists()
+    missing = str(tmp_path / "missing.pt")
+    res = runner.invoke(app, ["vae", "decode", "--weights", missing, "--z3", "0", "--z4", "0"])
+    assert res.exit_code != 0 and "VAE weights not found" in str(res.exception)
+    res = runner.invoke(app, ["vae", "decode", "--weights", str(tmp_path / "exported.pt")])
+    assert res.exit_code != 0 and "--z3" in str(res.exception)

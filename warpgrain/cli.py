@@ -537,6 +537,7 @@ def sweep_rca(
     csv_out: Path | None = typer.Option(None, "--csv", help="Also export all rows as CSV."),
     parquet_out: Path | None = typer.Option(None, "--parquet", help="Also export all rows as Parquet."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Progress bar on stderr."),
+    dry_run: bool = typer.Option(False, "--dry-run", help="Only count tasks, grid points and holes."),
 ) -> None:
     """The paper's (R, C, A) sweep (Fig. 5): one pour per grid point and repeat, resumable.
 
@@ -553,8 +554,12 @@ def sweep_rca(
     )
     spec.material()  # an unknown preset fails here, before any work
     summary = run_rca_sweep(
-        spec, store, backend=backend, n_workers=workers or None, scheduler=scheduler, progress=progress
+        spec, store, backend=backend, n_workers=workers or None, scheduler=scheduler, progress=progress,
+        dry_run=dry_run,
     )
+    if dry_run:
+        print_json(summary)
+        return
     if csv_out or parquet_out:
         from warpgrain.sweep.store import ResultStore
 

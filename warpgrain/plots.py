@@ -315,8 +315,7 @@ def plot_rca_maps(
         vmin, vmax = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
         if vmax - vmin < 1e-9:
             vmin, vmax = vmin - 0.5e-3, vmax + 0.5e-3
-        cmap = plt.get_cmap("viridis").copy()
-        cmap.set_bad("white")
+        cmap = plt.get_cmap("viridis").with_extremes(bad="white")
         im = None
         for k, c in enumerate(C_values):
             ax = axes[row][k]

@@ -557,8 +557,8 @@ def library_summary(store_or_path: LibraryStore | str | os.PathLike) -> dict[str
         "skipped": n_skip,
         "convergence_rate": (n_conv / ran) if ran else None,
         "ga_runs": int(sum(r[11] for r in rows)),
-        "cpu_s": wall,
-        "converged_per_cpu_s": (n_conv / wall) if wall > 0 else None,
+        "task_wall_s": wall,  # summed over tasks: one worker's time (wall clock, not CPU)
+        "converged_per_task_s": (n_conv / wall) if wall > 0 else None,
         "mean_generations_converged": float(np.mean([r[9] for r in conv])) if conv else None,
         "descriptor_abs_error": {
             k: {"mean": float(np.mean(np.abs(err[:, i]))), "max": float(np.max(np.abs(err[:, i])))}

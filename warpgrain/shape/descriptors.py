@@ -362,14 +362,20 @@ def _best_tangent(
     steps: int,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Search tangent positions ss = s + linspace(-half, half, steps) (s: (B, C) fractional indices)
-    for the largest ball against constraint points ``pj`` (B, C, J, 2).
+    for the largest ball against constraint points ``pj`` (B, C, J, 2), or (B, J, 2) shared by all
+    candidates.
 
     Returns the best s (B, C), its inverse radius (B, C) and the index into J of the binding point
     at every searched position (B, C, steps), with the best position's index at ``steps // 2`` of a
     recentred copy: ``binding[..., 0:3]`` are the binding points at best - 1 step, best, best + 1."""
     ss = s[..., None] + np.linspace(-half, half, steps)  # (B, C, S)
     pt, nn = spline.at(ss, orient)
-    kk = _ball_curvature(pt, nn, pj, tol)  # (B, C, S, J)
+    if pj.ndim == 3:  # constraints shared by all candidates: matrix-product form
+        B, C, S = ss.shape
+        kk = _ball_curvature_matrix(pt.reshape(B, C * S, 2), nn.reshape(B, C * S, 2), pj, tol * tol)
+        kk = kk.reshape(B, C, S, -1)
+    else:
+        kk = _ball_curvature(pt, nn, pj, tol)  # (B, C, S, J)
     bind = np.argmax(kk, axis=-1)  # (B, C, S)
     k = np.take_along_axis(kk, bind[..., None], axis=-1)[..., 0]
     k = np.where(k > 0.0, k, np.inf)  # <= 0: no constraint at all (degenerate), never the best
@@ -395,28 +401,43 @@ def _inscribed(spline: _Spline, orient: np.ndarray, normals: np.ndarray) -> tupl
     kc = _ball_curvature_matrix(p[:, I], normals[:, I], p[:, J], tol * tol)  # (B, nI, nJ)
     k_i = kc.max(axis=2)
     r_i = np.where(k_i > 0.0, 1.0 / np.where(k_i > 0.0, k_i, 1.0), 0.0)
-    # Where the binding point jumps (three contacts), r rises on one side and falls on the other,
-    # and the peak between two coarse tangent points can be narrow: score each gap between coarse
-    # points by where the lines through its two neighbouring pairs meet.
-    nI = len(I)
-    r0, r1 = r_i, np.roll(r_i, -1, axis=1)
-    rise, fall = r0 - np.roll(r_i, 1, axis=1), np.roll(r_i, -2, axis=1) - r1
-    peaked = (rise > 0.0) & (fall < 0.0)
+    # Score each gap between coarse tangent points i and i+1. The ball is bound by the point that
+    # binds at i (A) or the one that binds at i+1 (B); with the inverse radii against A and B taken
+    # as linear across the gap, the largest ball in the gap is where they cross. Where the binding
+    # point jumps (a third contact), that peak can be narrow and far above both ends.
+    nI, nJ = len(I), len(J)
+    rows = np.arange(B)[:, None]
+    i0, i1 = np.broadcast_to(np.arange(nI), (B, nI)), np.broadcast_to((np.arange(nI) + 1) % nI, (B, nI))
+    ja = np.argmax(kc, axis=2)
+    jb = np.roll(ja, -1, axis=1)
+    ka0, kb1 = k_i, np.roll(k_i, -1, axis=1)
+    kb0, ka1 = kc[rows, i0, jb], kc[rows, i1, ja]
     with np.errstate(divide="ignore", invalid="ignore"):
-        t = np.clip((r1 - r0 - fall) / (rise - fall), 0.0, 1.0)
-    score = np.where(peaked, np.maximum(r0 + rise * t, np.maximum(r0, r1)), np.maximum(r0, r1))
-    at = np.where(peaked, t, np.where(r0 >= r1, 0.0, 1.0))  # position in the gap, 0..1
-    best = np.argmax(score, axis=1)
-    gap = np.abs(np.arange(nI)[None, :] - best[:, None])
-    gap = np.minimum(gap, nI - gap)
-    second = np.argmax(np.where(gap > 2, score, -1.0), axis=1)
-    cand = np.stack([best, second], axis=1)  # (B, 2) gaps
+        t = (kb0 - ka0) / ((ka1 - ka0) - (kb1 - kb0))
+        kx = ka0 + (ka1 - ka0) * t
+        est = np.where((t >= 0.0) & (t <= 1.0) & (kx > 0.0), 1.0 / kx, 0.0)
+    r1 = np.roll(r_i, -1, axis=1)
+    score = np.maximum(np.maximum(r_i, r1), est)
+    at = np.where(est >= np.maximum(r_i, r1), t, np.where(r_i >= r1, 0.0, 1.0))  # place in the gap
+    idx = np.arange(nI)[None, :]
+    picks = []
+    taken = np.zeros((B, nI), dtype=bool)
+    for _ in range(4):  # four best gaps from distinct places
+        k = np.argmax(np.where(taken, -1.0, score), axis=1)
+        picks.append(k)
+        d = np.abs(idx - k[:, None])
+        taken |= np.minimum(d, nI - d) <= 2
+    cand = np.stack(picks, axis=1)  # (B, 4) gaps
+    C = cand.shape[1]
     s = (I[cand] + si * np.take_along_axis(at, cand, axis=1)).astype(np.float64)
     rows3 = np.arange(B)[:, None, None]
     # Fine 1: tangent points every 2 samples over +-si, against every sj-th point (all of the
     # boundary, so no constraining place is missed; the coarse spacing overestimates by its sagitta).
-    pj = np.broadcast_to(p[:, None, J], (B, 2, len(J), 2))
-    s, _, bind = _best_tangent(spline, orient, pj, tol, s, float(si), si + 1)
+    pj = p[:, J]
+    s, k1, bind = _best_tangent(spline, orient, pj, tol, s, float(si), si + 1)
+    keep = np.argsort(k1, axis=1)[:, :2]  # the two largest balls go on
+    s = np.take_along_axis(s, keep, axis=1)
+    bind = np.take_along_axis(bind, keep[..., None], axis=1)
     # Fine 2-4 against full-resolution windows about the points that bind the balls at the best
     # position and its neighbours (the ones the ball meets as its tangent point moves). The exact
     # distance of the centre to the polygon is the radius; the polygon's nearest place to the

@@ -23,7 +23,7 @@ Public API (other modules code against this; extend, don't break)::
     snap = state.numpy()   # {"positions": (n,2) m, "angles": (n,) rad, "velocities": (n,2) m/s,
                            #  "omegas": (n,) rad/s}, float64 copies
     pairs = solver.contact_pairs(state)   # (m, 2) int64: grain pairs i<j whose shapes overlap now
-    solver.energy(state)                  # {"kinetic", "potential", "total"} J per m depth
+    solver.energy(state)   # {"kinetic", "potential", "elastic", "total"} J per m depth
     solver.step(state_in, state_out, dt=None)   # one step; the only thing that advances time
     model.grain_types: list[Grain]; model.type_of_grain: (n,) int32; model.box: Box | None;
     model.walls: list[HalfPlane]; model.n_grains; model.params: Material; model.masses,

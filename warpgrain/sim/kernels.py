@@ -57,7 +57,8 @@ N_STATS = 10
 COUNT_TESTS = 0
 COUNT_SAMPLES = 1
 COUNT_CONTACTS = 2
-N_COUNTERS = 3
+COUNT_ELASTIC = 3
+N_COUNTERS = 4
 """Layout of the float64 work counters (accumulated over a run)."""
 
 
@@ -527,9 +528,11 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
         claimed = int(0)
         m = int(0)
         dmax = ZERO
+        elastic = ZERO
         for s in range(2 * NP):
             if P.cnt[s] > 0 and m < NS:
                 dmax = wp.max(dmax, P.dmax[s])
+                elastic = elastic + HALF * law.k_n * P.sq[s] * P.sq[s]
                 xi_old = ZERO
                 pl = V2()
                 if wp.static(FRICTION):
@@ -556,6 +559,8 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
         wp.atomic_add(counters, COUNT_TESTS, wp.float64(t0 + t1))
         wp.atomic_add(counters, COUNT_SAMPLES, wp.float64(s0 + s1))
         wp.atomic_add(counters, COUNT_CONTACTS, wp.float64(m))
+        if m > 0:
+            wp.atomic_add(counters, COUNT_ELASTIC, wp.float64(elastic))
 
     @wp.kernel(module="unique", enable_backward=False)
     def wall_forces(
@@ -595,6 +600,7 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
         tq_tot = ZERO
         tests = int(0)
         dmax = ZERO
+        elastic = ZERO
         n_contacts = int(0)
         for wi in range(n_walls):
             slot = i * n_walls + wi
@@ -644,6 +650,7 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
             for sp in range(NP):
                 if P.cnt[sp] > 0:
                     dmax = wp.max(dmax, P.dmax[sp])
+                    elastic = elastic + HALF * law.k_n * P.sq[sp] * P.sq[sp]
                     xi_old = ZERO
                     pl = V2()
                     if wp.static(FRICTION):
@@ -667,6 +674,8 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
             wp.atomic_max(overlap, i, dmax / gr.d_eq[i])
         wp.atomic_add(counters, COUNT_TESTS, wp.float64(tests))
         wp.atomic_add(counters, COUNT_CONTACTS, wp.float64(n_contacts))
+        if n_contacts > 0:
+            wp.atomic_add(counters, COUNT_ELASTIC, wp.float64(elastic))
 
     @wp.kernel(module="unique", enable_backward=False)
     def integrate(

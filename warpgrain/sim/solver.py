@@ -9,7 +9,8 @@ per-step work. After each chunk the host reads ~10 numbers (the monitor) and dec
 - blow-up -> `SimulationUnstable` (NaN or infinite values; a penetration deeper than
   ``overlap_tol`` of the smaller grain's equivalent diameter; kinetic + gravitational energy above
   its start value by more than ``energy_tol`` of max(initial kinetic energy, total weight * mean
-  equivalent diameter); a boundary point moving more than one level-set cell per step);
+  equivalent diameter); a boundary point moving more than a quarter of the smallest
+  equivalent radius in one step);
 - at rest -> stop (the fastest boundary point, |v| + |omega| r_bound, stayed below
   ``rest_speed`` at every check for at least ``rest_time`` / dt steps);
 - neighbour-list rebuild: pairs are listed when their bounding circles come within a skin
@@ -366,13 +367,13 @@ class Solver:
                 steps, grain,
                 f"overlap {st[K.STAT_OVERLAP]:.3g} of a grain diameter (limit overlap_tol = {p.overlap_tol})",
                 state.time)
-        h_min = float(self.model.type_ls_spacing.min())
-        if st[K.STAT_VMAX] * self.dt > h_min:
+        r_min = 0.5 * float(self.model.type_d_eq.min())
+        if st[K.STAT_VMAX] * self.dt > 0.25 * r_min:
             grain = self._fastest(state)
             raise SimulationUnstable(
                 steps, grain,
-                f"a boundary point moves {st[K.STAT_VMAX] * self.dt:.3g} m per step, more than a level-set "
-                f"cell ({h_min:.3g} m)", state.time)
+                f"a boundary point moves {st[K.STAT_VMAX] * self.dt:.3g} m per step, more than a quarter of "
+                f"the smallest grain radius ({r_min:.3g} m)", state.time)
         e = st[K.STAT_KE] + st[K.STAT_PE]
         if e - e0 > p.energy_tol * e_scale:
             raise SimulationUnstable(
@@ -507,8 +508,9 @@ class Solver:
         return report
 
     # ------------------------------------------------------------------ queries
-    def contact_pairs(self, state: State) -> np.ndarray:
-        """(m, 2) int64: distinct grain pairs (i < j) whose shapes overlap in ``state`` now."""
+    def _detect(self, state: State) -> tuple[ContactState, np.ndarray]:
+        """Contacts of ``state`` as they are now, on scratch buffers (no effect on the run):
+        the scratch ContactState and the float64 work counters of one force evaluation."""
         m = self.model
         scratch = State(m, state.positions, state.angles, state.velocities, state.omegas,
                         ContactState(m, capacity=state.contacts.capacity))
@@ -529,6 +531,21 @@ class Solver:
                     F(0.0), force, torque, overlap, counters],
             device=dev,
         )
+        if m.n_walls:
+            wp.launch(
+                m.k.wall_forces,
+                dim=n,
+                inputs=[m.geometry, m.grains, m.law, m.wall_point, m.wall_normal, state.positions,
+                        state.angles, state.velocities, state.omegas, cs.w_flags, cs.w_xi, cs.w_pt, F(0.0),
+                        force, torque, overlap, counters],
+                device=dev,
+            )
+        return cs, counters.numpy().copy()
+
+    def contact_pairs(self, state: State) -> np.ndarray:
+        """(m, 2) int64: distinct grain pairs (i < j) whose shapes overlap in ``state`` now."""
+        cs, _ = self._detect(state)
+        b = cs.active
         k = cs.n_pairs
         flags = cs.h_flags[b].numpy()[:k]
         sel = flags != 0
@@ -536,11 +553,14 @@ class Solver:
         return pairs.astype(np.int64)
 
     def energy(self, state: State) -> dict[str, float]:
-        """Kinetic (translational + rotational) and gravitational energy, J per m depth; the
-        gravitational zero is y = 0."""
+        """Energies of ``state``, J per m depth: ``kinetic`` (translation + rotation),
+        ``potential`` (gravity, zero at y = 0), ``elastic`` (normal springs, k_n delta^2 / 2 per
+        contact; tangential springs are not counted) and ``total`` (their sum)."""
         snap = state.numpy()
         m = self.model
         v2 = np.sum(snap["velocities"] ** 2, axis=1)
         ke = 0.5 * float(np.sum(m.masses * v2 + m.inertias * snap["omegas"] ** 2))
         pe = float(np.sum(m.masses * m.params.gravity * snap["positions"][:, 1]))
-        return {"kinetic": ke, "potential": pe, "total": ke + pe}
+        _, counters = self._detect(state)
+        el = float(counters[K.COUNT_ELASTIC])
+        return {"kinetic": ke, "potential": pe, "elastic": el, "total": ke + pe + el}

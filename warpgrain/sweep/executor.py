@@ -566,29 +566,34 @@ def run_tasks(
     summary = RunSummary()
     pending: list[Task] = []
     seen = set()
+    done = store.keys()
     for task in tasks:
         summary.total += 1
         if task.key in seen:
             raise ValueError(f"duplicate task key {task.key}")
         seen.add(task.key)
-        if store.has(task.key):
+        if task.key in done:
             summary.skipped += 1
         else:
             pending.append(task)
     bar = tqdm(total=summary.total, initial=summary.skipped, desc=desc, disable=not progress, smoothing=0.1)
     try:
         for task, outcome in executor.map_unordered(functools.partial(_apply, fn), pending):
+            if not isinstance(outcome, BaseException):
+                try:
+                    store.put(task.key, outcome, config=task.config, if_exists="skip")
+                except (TypeError, ValueError) as err:  # not a JSON-able dict: the task's bug
+                    outcome = err
+                else:
+                    summary.done += 1
+                    if on_result is not None:
+                        on_result(task, outcome)
             if isinstance(outcome, BaseException):
                 msg = f"{type(outcome).__name__}: {outcome}"
                 store.log_failure(task.key, msg)
                 summary.failed += 1
                 summary.failures.append((task.key, msg))
                 bar.set_postfix(failed=summary.failed)
-            else:
-                store.put(task.key, outcome, config=task.config, if_exists="skip")
-                summary.done += 1
-                if on_result is not None:
-                    on_result(task, outcome)
             bar.update(1)
     finally:
         bar.close()

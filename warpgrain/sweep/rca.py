@@ -128,6 +128,9 @@ class RCASweep:
             "sweep": "rca",
             "record_schema": RECORD_SCHEMA,
             "n": self.n,
+            # Also in the grain digest, but a sweep with fewer shapes per pour is another sweep
+            # even where a point had only one grain (else `aggregate` would mix the two).
+            "realisations": self.realisations,
             "preset": self.preset,
             "material": self.material(),
             "box": [float(b) for b in self.box],
@@ -280,6 +283,7 @@ def run_rca_sweep(
     progress: bool = True,
     task_fn: Callable[[dict], dict] = rca_task,
     records: Sequence[Any] | None = None,
+    dry_run: bool = False,
 ) -> dict:
     """Run (or resume) the sweep; store one row per pluviation. Returns a JSON-ready summary.
 
@@ -290,6 +294,8 @@ def run_rca_sweep(
         progress: tqdm bar on stderr.
         task_fn: the task function (tests pass a cheap stand-in with the same payload).
         records: library records (default: ``load_library(spec.library)``).
+        dry_run: only plan: count tasks, points and holes (and what the store already has, if
+            it exists); run nothing, create nothing.
 
     Raises:
         UserError: missing or bad library, no grid point selected, bad store, bad backend.
@@ -301,7 +307,7 @@ def run_rca_sweep(
             raise UserError(
                 f"shape library not found: {spec.library} (build one with `warpgrain library build`)"
             )
-        records = load_library(spec.library)
+        records = load_library(spec.library, include_failed=True)  # failed rows tell holes
     tasks, holes = plan_tasks(records, spec)
     if not tasks:
         raise UserError(
@@ -309,6 +315,21 @@ def run_rca_sweep(
             f"within the selected R/C/A values; nothing to sweep"
         )
     sweep = spec.sweep_hash()
+    if dry_run:
+        done = 0
+        if Path(store_path).exists():
+            with ResultStore(store_path, kind="rca", readonly=True) as store:
+                keys = store.keys()
+            done = sum(t.key in keys for t in tasks)
+        return {
+            "store": str(store_path),
+            "sweep": sweep,
+            "grid_points": len({t.key.shape_id for t in tasks}),
+            "holes": len(holes),
+            "tasks": len(tasks),
+            "already_done": done,
+            "dry_run": True,
+        }
     with ResultStore(store_path, kind="rca") as store:
         store.set_meta(f"sweep:{sweep}", canonical_json(asdict(spec)))
         with make_executor(backend, n_workers=n_workers, scheduler=scheduler) as ex:

@@ -10,7 +10,8 @@ A run lives in one directory (``--out``):
 - ``history.json``, ``loss.png``  per-epoch train / held-out losses and held-out IoU;
 - ``vae.pt``        when all epochs are done: the bundle (weights + PCA of the training-set means +
   meta with the settings, timings, held-out IoU and the S-grid validity count), what
-  `warpgrain.vae.latent.load_pretrained` reads. ``export`` copies it elsewhere (``data/vae/vae.pt``).
+  `warpgrain.vae.latent.load_pretrained` reads. ``export`` copies it elsewhere (``data/vae/vae.pt``, with
+  ``vae.json``, the summary, and ``vae_loss.png`` beside it).
 
 Optimiser: Adam, cosine learning-rate decay to 5% over the epochs. Defaults (lr 2e-3, batch 32)
 were chosen on this project's 2-core CPU box: with lr 1e-3 and batch 64 a few thousand steps leave
@@ -347,7 +348,13 @@ def finish(model: ShapeVAEModel, train_images: np.ndarray, test_images: np.ndarr
 
 
 def _copy_bundle(src: Path, dst: Path) -> None:
+    """Copy the bundle ``src`` to ``dst`` and, beside it, the run's summary (``<stem>.json``) and
+    loss curve (``<stem>_loss.png``), each atomically."""
     dst.parent.mkdir(parents=True, exist_ok=True)
-    tmp = dst.with_name(f"{dst.name}.tmp{os.getpid()}")
-    shutil.copyfile(src, tmp)
-    os.replace(tmp, dst)
+    pairs = [(src, dst), (src.parent / "summary.json", dst.with_suffix(".json")),
+             (src.parent / "loss.png", dst.with_name(f"{dst.stem}_loss.png"))]
+    for a, b in pairs:
+        if a.exists():
+            tmp = b.with_name(f"{b.name}.tmp{os.getpid()}")
+            shutil.copyfile(a, tmp)
+            os.replace(tmp, b)

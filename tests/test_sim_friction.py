@@ -1,0 +1,72 @@
+"""Friction on inclines: rolling without slip, static hold, and sliding (2D Chung & Ooi tests)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from warpgrain.sim import Solver, get_preset
+from warpgrain.sim.scenes import disk_grain, incline, rectangle_grain
+
+G0 = 9.81
+MU = 0.5
+
+
+def run_on_incline(grain, theta_deg, t_end=1.0, k=1e8):
+    theta = math.radians(theta_deg)
+    mat = get_preset("paper").replace(k_n=k, k_s=k, mu=MU)
+    model, state = incline(grain, theta, params=mat)
+    solver = Solver(model)
+    down = -np.array([math.cos(theta), math.sin(theta)])
+    rows = []
+
+    def cb(st, step, t):
+        s = st.numpy()
+        rows.append((t, s["positions"][0] @ down, s["velocities"][0] @ down, s["omegas"][0]))
+
+    solver.run(state, t_max=t_end, until_rest=False, callback=cb, callback_every=16)
+    return np.array(rows), theta
+
+
+def fitted_acceleration(rows, t_from=0.2):
+    sel = rows[:, 0] > t_from
+    return np.polyfit(rows[sel, 0], rows[sel, 2], 1)[0]
+
+
+@pytest.mark.parametrize("deg", [10.0, 30.0])
+def test_disk_rolls_without_slip(deg):
+    assert math.tan(math.radians(deg)) < 3 * MU
+    rows, theta = run_on_incline(disk_grain(1.0, n_nodes=100), deg)
+    a = fitted_acceleration(rows)
+    assert a == pytest.approx(2.0 / 3.0 * G0 * math.sin(theta), rel=0.02)
+    # no slip: v = -omega R (rolling down towards -x turns counter-clockwise... sign by geometry)
+    v, om = rows[-1, 2], rows[-1, 3]
+    assert abs(abs(om) * 1.0 - v) < 0.01 * v
+
+
+def test_disk_slides_beyond_three_mu():
+    deg = 60.0
+    assert math.tan(math.radians(deg)) > 3 * MU
+    rows, theta = run_on_incline(disk_grain(1.0, n_nodes=100), deg)
+    a = fitted_acceleration(rows)
+    assert a == pytest.approx(G0 * (math.sin(theta) - MU * math.cos(theta)), rel=0.03)
+
+
+@pytest.mark.parametrize("deg", [10.0, 25.0])
+def test_square_stays_put_below_mu(deg):
+    assert math.tan(math.radians(deg)) < MU
+    rows, _ = run_on_incline(rectangle_grain(2.0, 2.0, n_nodes=100), deg, t_end=2.0)
+    # it settles by the static overlap, then does not move: no creep
+    late = rows[rows[:, 0] > 0.5]
+    assert np.ptp(late[:, 1]) < 1e-4
+    assert np.abs(late[:, 2]).max() < 2e-3
+    assert np.abs(late[:, 3]).max() < 2e-3
+
+
+@pytest.mark.parametrize("deg", [35.0, 50.0])
+def test_square_slides_beyond_mu(deg):
+    assert math.tan(math.radians(deg)) > MU
+    rows, theta = run_on_incline(rectangle_grain(2.0, 2.0, n_nodes=100), deg)
+    a = fitted_acceleration(rows)
+    assert a == pytest.approx(G0 * (math.sin(theta) - MU * math.cos(theta)), rel=0.03)
+    assert np.abs(rows[-1, 3]) < 0.02  # slides flat, does not tumble

@@ -1,0 +1,136 @@
+"""Energy conservation, coming to rest and staying there, determinism, blow-up detection."""
+
+import math
+
+import numpy as np
+import pytest
+
+from warpgrain.sim import Box, HalfPlane, SimulationUnstable, Solver, get_preset
+from warpgrain.sim.scenes import c_grain, disk_grain, drop, pluviation, rectangle_grain, scene
+
+
+def total_energy(solver, state):
+    return solver.energy(state)["total"]
+
+
+def test_elastic_frictionless_gas_conserves_energy():
+    """Disks and squares, e = 1, mu = 0, no gravity, in a closed box: the total energy (kinetic +
+    elastic) drifts by < 1 % in 1e4 steps."""
+    mat = get_preset("paper").replace(k_n=1e7, k_s=1e7, mu=0.0, e_n=1.0, e_s=1.0, gravity=0.0)
+    shapes = [disk_grain(1.0, n_nodes=80), rectangle_grain(1.6, 1.2, n_nodes=80)]
+    rng = np.random.default_rng(3)
+    n = 24
+    xy = np.stack(np.meshgrid(np.arange(6) * 3.0 + 2.0, np.arange(4) * 3.0 + 2.0), -1).reshape(-1, 2)
+    v = rng.normal(0.0, 3.0, (n, 2))
+    lid = HalfPlane((0.0, 13.0), (0.0, -1.0))
+    model, state = scene(shapes, np.arange(n) % 2, xy, rng.uniform(0, 2 * np.pi, n), v,
+                         rng.normal(0.0, 1.0, n), walls=[lid], box=Box(19.0, 13.0), params=mat)
+    assert model.n_walls == 4
+    solver = Solver(model)
+    e0 = total_energy(solver, state)
+    report = solver.run(state, max_steps=10_000, until_rest=False)
+    assert report.steps == 10_000
+    assert report.contact_patches > 1000  # it really was a colliding gas
+    e1 = total_energy(solver, state)
+    assert abs(e1 - e0) < 0.01 * e0
+
+
+@pytest.fixture(scope="module")
+def settled_pile():
+    """A small frictional pile of disks, squares and C grains settled in a narrow box."""
+    mat = get_preset("paper").replace(k_n=1e8, k_s=1e8, rest_time=0.2)
+    shapes = [disk_grain(0.5, n_nodes=60), rectangle_grain(0.9, 0.8, n_nodes=60),
+              c_grain(0.6, 0.35, 1.4, n_nodes=90)]
+    model, state = pluviation(shapes, 12, box=Box(6.0, 20.0), seed=5, params=mat, spacing=1.5, per_row=4,
+                              speed=2.0)
+    solver = Solver(model)
+    report = solver.run(state, t_max=30.0)
+    assert report.at_rest, report
+    return solver, state
+
+
+def test_pile_stays_at_rest_for_1e5_steps(settled_pile):
+    solver, state = settled_pile
+    s0 = state.numpy()
+    e0 = solver.energy(state)
+    report = solver.run(state, max_steps=100_000, until_rest=False)
+    s1 = state.numpy()
+    assert report.steps == 100_000
+    # no creep: nothing moved more than a hundredth of a millimetre, nothing turned
+    assert np.abs(s1["positions"] - s0["positions"]).max() < 1e-5
+    assert np.abs(s1["angles"] - s0["angles"]).max() < 1e-5
+    # no energy gain
+    e1 = solver.energy(state)
+    assert e1["total"] <= e0["total"] + 1e-6 * abs(e0["potential"])
+    assert e1["kinetic"] < 1e-3
+
+
+def test_c_grain_comes_to_rest_and_stays():
+    mat = get_preset("paper").replace(k_n=1e8, k_s=1e8)
+    g = c_grain(1.5, 0.9, 1.6)
+    model, state = drop(g, 2.5, velocity=(0.5, -1.0), angle=0.3, omega=0.5, params=mat)
+    solver = Solver(model)
+    report = solver.run(state, t_max=20.0)
+    assert report.at_rest
+    s0 = state.numpy()
+    solver.run(state, max_steps=100_000, until_rest=False)
+    s1 = state.numpy()
+    assert np.abs(s1["positions"] - s0["positions"]).max() < 1e-5
+    assert np.abs(s1["angles"] - s0["angles"]).max() < 1e-5
+
+
+def test_same_seed_same_result_on_cpu():
+    shapes = [disk_grain(1.0), rectangle_grain(2.0, 1.5)]
+    mat = get_preset("fast")
+    out = []
+    for _ in range(2):
+        model, state = pluviation(shapes, 30, box=Box(20.0, 60.0), seed=11, params=mat, per_row=3)
+        Solver(model).run(state, max_steps=3000, until_rest=False)
+        out.append(state.numpy())
+    for key in out[0]:
+        assert np.array_equal(out[0][key], out[1][key])
+
+
+def test_dt_far_above_stable_raises():
+    mat = get_preset("paper").replace(k_n=1e8, k_s=1e8)
+    model, state = drop(disk_grain(1.0), 1.5, velocity=(0.0, -5.0), params=mat)
+    solver = Solver(model, dt=30 * Solver.stable_dt(model))
+    with pytest.raises(SimulationUnstable) as info:
+        solver.run(state, t_max=5.0)
+    err = info.value
+    assert err.grain == 0
+    assert err.step > 0
+    assert err.cause
+    assert "unstable" in str(err)
+
+
+def test_deep_initial_overlap_raises():
+    mat = get_preset("paper").replace(k_n=1e8, k_s=1e8, gravity=0.0)
+    g = disk_grain(1.0)
+    model, state = scene([g], [0, 0], np.array([[0.0, 0.0], [1.0, 0.0]]), params=mat)
+    with pytest.raises(SimulationUnstable, match="overlap"):
+        Solver(model).run(state, max_steps=200, until_rest=False)
+
+
+def test_float64_runs_and_agrees_with_float32():
+    out = []
+    for dtype in ("float32", "float64"):
+        mat = get_preset("paper").replace(k_n=1e8, k_s=1e8)
+        model, state = drop(disk_grain(1.0), 1.3, velocity=(0.3, -1.0), params=mat, dtype=dtype)
+        Solver(model).run(state, t_max=1.0, until_rest=False)
+        out.append(state.numpy())
+    assert out[1]["positions"].dtype == np.float64
+    assert np.allclose(out[0]["positions"], out[1]["positions"], atol=1e-3)
+
+
+def test_stable_dt_formula():
+    mat = get_preset("paper")
+    model, _ = drop(disk_grain(1.0).scaled_to_area(6.0), 3.0, params=mat)
+    m = float(model.masses[0])
+    # disk: 1/m + R^2/I = 3/m -> m_crit = m / 6
+    r = model.radii[0]
+    inertia = float(model.inertias[0])
+    m_crit = 1.0 / (2.0 * (1.0 / m + r * r / inertia))
+    assert model.critical_mass == pytest.approx(m_crit)
+    assert Solver.stable_dt(model) == pytest.approx(mat.dt_factor * math.sqrt(m_crit / mat.k_n))
+    assert Solver(model, dt=1e-5).dt == 1e-5
