@@ -20,9 +20,9 @@ A random-search baseline (uniform points, same surfaces, same seeds) is shown be
 
 Usage::
 
-    python benchmarks/bench_optimize.py --grid data/optimize/grid           # grid run's folder
+    python benchmarks/bench_optimize.py --grid runs/optimize/grid           # a grid run's folder
     python benchmarks/bench_optimize.py --synthetic --seeds 10
-    python benchmarks/bench_optimize.py --grid data/optimize/grid --real --budget 25
+    python benchmarks/bench_optimize.py --grid runs/optimize/grid --real --budget 25
 
 Writes ``--out`` (default data/optimize/bench_optimize.json) and prints a table.
 """
@@ -198,7 +198,7 @@ def bench_real(
 
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--grid", default=os.path.join("data", "optimize", "grid"), help="a grid run's folder")
+    p.add_argument("--grid", default=os.path.join("runs", "optimize", "grid"), help="a grid run's folder")
     p.add_argument(
         "--synthetic", action="store_true", help="analytic stand-in surfaces instead of a grid run"
     )

@@ -3,8 +3,8 @@
 Examples::
 
     python -m optimize                                   # defaults: about 10 minutes on 2 CPU cores
-    python -m optimize --objective Z --budget 30 --out runs/z
-    python -m optimize --mode grid --n 1800 --preset paper --workers 16 --out data/optimize/grid_paper
+    python -m optimize --objective Z --budget 20 --out runs/z
+    python -m optimize --mode grid --n 1800 --preset paper --t-max 60 --workers 16 --out runs/grid_paper
     python -m optimize --stand-in --budget 15            # analytic stand-in objective, seconds
 
 Bad input ends with one line ``error: ...`` on stderr and exit code 2 (no traceback).
@@ -25,8 +25,9 @@ DEFAULT_N = 150
 about 10 minutes on a 2-core laptop CPU (scratch/notes_optimize.md has the measurement)."""
 DEFAULT_PRESET = "fast"
 """Simulation preset of the default run (the paper's parameters: ``paper``)."""
-DEFAULT_BUDGET = 20
-"""Evaluations of the default search."""
+DEFAULT_BUDGET = 30
+"""Evaluations of the default search (the benchmark's search needs 8-15 to come within 1% of the
+grid's best on smooth surfaces; the rest absorbs measurement noise)."""
 DEFAULT_T_MAX = 30.0
 """Simulated seconds at most per pour of the default run: the default scenes settle in 15-25 s,
 and the cap bounds the cost of a pour whose rest detection never fires (it is measured anyway,
@@ -63,7 +64,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--budget", type=int, default=DEFAULT_BUDGET, help=f"evaluations (default {DEFAULT_BUDGET})"
     )
     p.add_argument("--mode", default="search", help="search (default) or grid (the 121-point grid, Fig. 7)")
-    p.add_argument("--out", default=None, help="output folder (default data/optimize/<mode>_<objective>)")
+    p.add_argument(
+        "--out",
+        default=None,
+        help="output folder (default runs/optimize/search_<objective> or runs/optimize/grid)",
+    )
     p.add_argument(
         "--n", type=int, default=DEFAULT_N, help=f"grains per pluviation (default {DEFAULT_N}; paper 1800)"
     )
@@ -147,8 +152,9 @@ def run(argv: list[str] | None = None) -> dict[str, Any]:
     bounds = parse_bounds(args.bounds)
     if args.vae is not None and not os.path.isfile(args.vae):
         raise UserError(f"VAE bundle not found: {args.vae}")
+    # runs/ (ignored by git), not data/: a run writes ~2 MB of recording per packing.
     out = args.out or os.path.join(
-        "data", "optimize", f"{args.mode}_{objective}" if args.mode == "search" else "grid"
+        "runs", "optimize", f"search_{objective}" if args.mode == "search" else "grid"
     )
     if args.stand_in:
         evaluator: Any = FunctionEvaluator()

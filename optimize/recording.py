@@ -44,6 +44,7 @@ class SearchRecorder:
         # Write to a temporary file and move it into place on close: a killed run never leaves a
         # half-written recording under the final name.
         self._tmp = f"{path}.tmp{os.getpid()}"
+        _remove_stale_tmp(path)
         self.rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id)
         # No wall-clock timeline: the file then depends only on what the search did.
         with contextlib.suppress(AttributeError):
@@ -143,6 +144,24 @@ class SearchRecorder:
         del self.rec
         os.replace(self._tmp, self.path)
         return self.path
+
+
+def _remove_stale_tmp(path: str) -> None:
+    """Delete ``path.tmpPID`` files left by killed runs (their PID no longer runs)."""
+    folder, name = os.path.split(os.path.abspath(path))
+    for f in os.listdir(folder):
+        if not f.startswith(name + ".tmp"):
+            continue
+        pid = f[len(name) + 4 :]
+        if not pid.isdigit():
+            continue
+        try:
+            os.kill(int(pid), 0)  # signal 0: only asks whether the process exists
+        except ProcessLookupError:
+            with contextlib.suppress(FileNotFoundError):
+                os.remove(os.path.join(folder, f))
+        except PermissionError:
+            pass  # someone else's live process
 
 
 def surrogate_grid(bounds: np.ndarray, res: int) -> np.ndarray:

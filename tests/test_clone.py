@@ -77,12 +77,23 @@ def test_grain_meta_control_points_redraw_the_grain(easy_results):
 
 
 def test_grain_is_the_spline_the_ga_costed():
-    # The GA costs batch_spline(control points); the grain is Grain.from_curve of the same points:
-    # the two curves must coincide (up to the grain's rigid motion and scale).
+    # The GA costs batch_spline(control points, 500); the returned grain's boundary must be that
+    # very curve, moved to the grain's local frame and scaled to its area.
+    from warpgrain.clone.ga import grain_from_control_points
+
     cp = polar_to_cartesian(start_ellipse(0.6, CloneParams()))
     cp[2] *= 1.2
+    cp[5] *= 0.8
+    grain = grain_from_control_points(cp, CloneParams(), area=6.0)
+    local_cp = np.asarray(grain.meta["control_points"])  # cp under the same rigid motion + scale
+    np.testing.assert_allclose(batch_spline(local_cp[None], n=500)[0], grain.vertices, atol=1e-9)
     ga_curve = batch_spline(cp[None], n=500)[0]
-    np.testing.assert_allclose(ga_curve, periodic_spline(cp, 500), atol=1e-9)
+    scale = math.sqrt(6.0 / (0.5 * abs(np.dot(ga_curve[:, 0], np.roll(ga_curve[:, 1], -1))
+                                      - np.dot(np.roll(ga_curve[:, 0], -1), ga_curve[:, 1]))))
+    # same shape: pairwise distances of the GA's curve, scaled, equal those of the grain
+    d_ga = np.hypot(*(ga_curve[::25, None] - ga_curve[None, ::25]).transpose(2, 0, 1)) * scale
+    d_gr = np.hypot(*(grain.vertices[::25, None] - grain.vertices[None, ::25]).transpose(2, 0, 1))
+    np.testing.assert_allclose(d_gr, d_ga, atol=1e-9)
 
 
 def test_start_shape_is_the_papers_ellipse():

@@ -83,7 +83,9 @@ def test_ellipse(A):
     assert d["r_max"] == pytest.approx(3.0 * A, rel=5e-4)
 
 
-@pytest.mark.parametrize("a,b,rc", [(1.0, 0.5, 0.25), (1.0, 0.5, 0.4), (1.0, 0.6, 0.15), (1.0, 1.0, 0.5), (2.0, 0.5, 0.25)])
+@pytest.mark.parametrize(
+    "a,b,rc", [(1.0, 0.5, 0.25), (1.0, 0.5, 0.4), (1.0, 0.6, 0.15), (1.0, 1.0, 0.5), (2.0, 0.5, 0.25)]
+)
 @pytest.mark.parametrize("n_arc", [8, 32, 128])
 def test_rounded_rectangle(a, b, rc, n_arc):
     d = _d(rounded_rectangle(a, b, rc, n_arc))

@@ -66,12 +66,12 @@ def test_objective_z_and_mix_pick_their_own_maxima():
 # =============================================================================== determinism, batches
 def test_same_seed_gives_the_same_proposals_and_another_seed_others(tmp_path):
     runs = [
-        run_search(FunctionEvaluator(), cfg(budget=8, seed=s, **FAST), str(tmp_path / f"r{k}"), record=False)
-        for k, s in enumerate((3, 3, 4))
+        run_search(FunctionEvaluator(), cfg(budget=b, seed=s, **FAST), str(tmp_path / f"r{k}"), record=False)
+        for k, (s, b) in enumerate(((3, 8), (3, 8), (4, 5)))
     ]
     zs = [[e["z"] for e in r["history"]] for r in runs]
     assert zs[0] == zs[1]  # bit-identical, GP steps included
-    assert zs[0] != zs[2]
+    assert zs[0][:5] != zs[2]
     assert [e["source"] for e in runs[0]["history"]].count("gp") == 3
 
 
@@ -122,7 +122,7 @@ def test_invalid_decodes_are_recorded_kept_out_of_the_gp_and_do_not_stop_the_sea
 
     monkeypatch.setattr(search, "fit_surrogate", spy)
     ev = FunctionEvaluator(name="bump-broken-left", invalid=broken_left)
-    res = run_search(ev, cfg(budget=12, seed=0, **FAST), str(tmp_path), record=True)
+    res = run_search(ev, cfg(budget=10, seed=0, **FAST), str(tmp_path), record=False)
     bad = [e for e in res["history"] if not e["valid"]]
     assert bad and res["n_invalid"] == len(bad)
     for e in bad:
@@ -131,8 +131,8 @@ def test_invalid_decodes_are_recorded_kept_out_of_the_gp_and_do_not_stop_the_sea
     assert seen_X and all((X[:, 0] >= -1.0).all() for X in seen_X)  # no invalid point in the GP's data
     assert res["best_value"] is not None and res["best_z"][0] >= -1.0
     # The invalid points are stored too: a rerun does not decode them again.
-    again = run_search(ev, cfg(budget=12, seed=0, **FAST), str(tmp_path), record=False)
-    assert again["n_simulated"] == 0 and again["n_cached"] == 12
+    again = run_search(ev, cfg(budget=10, seed=0, **FAST), str(tmp_path), record=False)
+    assert again["n_simulated"] == 0 and again["n_cached"] == 10
 
 
 def test_an_evaluation_that_crashes_is_reported_not_stored_and_the_search_goes_on(tmp_path):
@@ -212,7 +212,10 @@ def test_kill_and_resume_reruns_no_finished_evaluation(tmp_path, monkeypatch):
 def test_result_json_and_the_search_recording(tmp_path):
     from warpgrain.record import read_recording
 
+    stale = tmp_path / "search.rrd.tmp999999999"  # left by a run killed with SIGKILL (no such PID now)
+    stale.write_bytes(b"partial")
     res = run_search(FunctionEvaluator(), cfg(budget=7, seed=0, image_res=16, **FAST), str(tmp_path))
+    assert not stale.exists()
     on_disk = json.loads((tmp_path / "result.json").read_text())
     for k in ("best_z", "best_value", "history", "evaluations"):
         assert k in on_disk

@@ -345,7 +345,9 @@ def read_metric(path: str | os.PathLike, name: str) -> tuple[np.ndarray, np.ndar
         batch = chunk.to_record_batch()
         names = batch.schema.names
         ts.append(batch.column(names.index("sim_time")).cast("int64").to_numpy() * 1e-9)
-        vs.append(np.array([v[0] for v in batch.column(names.index("Scalars:scalars")).to_pylist()], dtype=float))
+        vs.append(
+            np.array([v[0] for v in batch.column(names.index("Scalars:scalars")).to_pylist()], dtype=float)
+        )
     if not ts:
         return np.zeros(0), np.zeros(0)
     t, v = np.concatenate(ts), np.concatenate(vs)

@@ -12,9 +12,10 @@ writes a rerun recording of the pour (`warpgrain.record.Recorder`).
 Result keys (``run_pluviation``): ``phi`` (Voronoi, the paper's), ``phi_clipped`` (cross-check),
 ``Z``, ``n_grains``, ``n_in_rve``, ``n_phi``, ``n_open``, ``rattlers``, ``rve_center``,
 ``rve_diameter``, ``max_speed`` / ``p99_speed`` (m/s, fastest boundary point of a grain: the
-largest and the 99th percentile over grains), ``kinetic_energy`` (J/m, final), ``steps``, ``sim_time_s``, ``wall_s``, ``dt``, ``steps_per_s``, ``at_rest``,
-``stop_reason``, ``preset``, ``seed``, ``device``, ``n_types``, ``box``, and ``record`` (path or
-None). A blow-up raises `warpgrain.sim.SimulationUnstable`; it never returns numbers.
+largest and the 99th percentile over grains), ``kinetic_energy`` (J/m, final), ``steps``,
+``sim_time_s``, ``wall_s``, ``dt``, ``steps_per_s``, ``at_rest``, ``stop_reason``, ``preset``,
+``seed``, ``device``, ``n_types``, ``box``, and ``record`` (path or None). A blow-up raises
+`warpgrain.sim.SimulationUnstable`; it never returns numbers.
 """
 
 from __future__ import annotations

@@ -405,7 +405,7 @@ def _inscribed(spline: _Spline, orient: np.ndarray, normals: np.ndarray) -> tupl
     # binds at i (A) or the one that binds at i+1 (B); with the inverse radii against A and B taken
     # as linear across the gap, the largest ball in the gap is where they cross. Where the binding
     # point jumps (a third contact), that peak can be narrow and far above both ends.
-    nI, nJ = len(I), len(J)
+    nI = len(I)
     rows = np.arange(B)[:, None]
     i0, i1 = np.broadcast_to(np.arange(nI), (B, nI)), np.broadcast_to((np.arange(nI) + 1) % nI, (B, nI))
     ja = np.argmax(kc, axis=2)
@@ -428,7 +428,6 @@ def _inscribed(spline: _Spline, orient: np.ndarray, normals: np.ndarray) -> tupl
         d = np.abs(idx - k[:, None])
         taken |= np.minimum(d, nI - d) <= 2
     cand = np.stack(picks, axis=1)  # (B, 4) gaps
-    C = cand.shape[1]
     s = (I[cand] + si * np.take_along_axis(at, cand, axis=1)).astype(np.float64)
     rows3 = np.arange(B)[:, None, None]
     # Fine 1: tangent points every 2 samples over +-si, against every sj-th point (all of the
@@ -449,7 +448,8 @@ def _inscribed(spline: _Spline, orient: np.ndarray, normals: np.ndarray) -> tupl
     best_centre = np.zeros((B, 2, 2))
     for sweep in range(2):
         pj = p[rows3, jf]
-        s, _, _ = _best_tangent(spline, orient, pj, tol, s, 2.0, 11)
+        if sweep == 0:
+            s, _, _ = _best_tangent(spline, orient, pj, tol, s, 2.0, 11)
         s, _, _ = _best_tangent(spline, orient, pj, tol, s, 0.4, 11)
         s, k, _ = _best_tangent(spline, orient, pj, tol, s, 0.04, 5)
         pt, nn = spline.at(s, orient)

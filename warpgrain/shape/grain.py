@@ -93,8 +93,11 @@ def _check_vertices(vertices: np.ndarray) -> np.ndarray:
         raise ShapeError(f"polygon must be an (N, 2) array of x,y vertices, got shape {v.shape}")
     if not np.all(np.isfinite(v)):
         raise ShapeError("polygon has NaN or infinite coordinates; every vertex needs finite x,y")
-    # Drop a repeated closing vertex and consecutive duplicates.
-    if len(v) > 1 and np.allclose(v[0], v[-1]):
+    # Drop a repeated closing vertex and consecutive duplicates. "Repeated" is relative to the
+    # polygon's own size (np.allclose's default tolerances would eat real vertices of a small
+    # grain far from the origin).
+    extent = float(np.ptp(v, axis=0).max()) if len(v) else 0.0
+    if len(v) > 1 and np.all(np.abs(v[0] - v[-1]) <= 1e-12 * extent):
         v = v[:-1]
     keep = np.ones(len(v), dtype=bool)
     keep[1:] = np.any(np.diff(v, axis=0) != 0.0, axis=1)

@@ -12,32 +12,37 @@ from dataclasses import dataclass
 import numpy as np
 
 
-def polygon_signed_distance(vertices: np.ndarray, points: np.ndarray, chunk: int = 4096) -> np.ndarray:
+def polygon_signed_distance(vertices: np.ndarray, points: np.ndarray, chunk: int | None = None) -> np.ndarray:
     """Exact signed distance from ``points`` (N, 2) to the closed polygon ``vertices`` (V, 2).
 
     Distance is the minimum over edges of the point-segment distance; the sign comes from the
     even-odd crossing rule, so it is exact for any simple polygon. Returns (N,) float64.
+    Points are processed in chunks of about 2^21 / V (bounded memory: a few (chunk, V) arrays).
     """
     verts = np.asarray(vertices, dtype=np.float64)
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    a = verts
-    b = np.roll(verts, -1, axis=0)
-    ab = b - a
-    ab_len2 = np.einsum("ij,ij->i", ab, ab)
-    ab_len2 = np.where(ab_len2 > 0.0, ab_len2, 1.0)
+    V = len(verts)
+    if chunk is None:
+        chunk = max(1, (1 << 21) // max(V, 1))
+    ax, ay = verts[:, 0], verts[:, 1]
+    bx, by = np.roll(ax, -1), np.roll(ay, -1)
+    ex, ey = bx - ax, by - ay
+    inv_len2 = 1.0 / np.where(ex * ex + ey * ey > 0.0, ex * ex + ey * ey, 1.0)
+    # x of the crossing of each edge with a horizontal line, as x = ax + (py - ay) * slope.
+    with np.errstate(divide="ignore", invalid="ignore"):
+        slope = np.where(ey != 0.0, ex / ey, 0.0)
     out = np.empty(len(pts))
     for start in range(0, len(pts), chunk):
-        p = pts[start : start + chunk, None, :]  # (n, 1, 2)
-        ap = p - a[None]  # (n, V, 2)
-        t = np.clip(np.einsum("nvk,vk->nv", ap, ab) / ab_len2, 0.0, 1.0)
-        closest = a[None] + t[..., None] * ab[None]
-        dist = np.sqrt(np.min(np.sum((p - closest) ** 2, axis=-1), axis=1))
+        px = pts[start : start + chunk, 0:1]  # (n, 1)
+        py = pts[start : start + chunk, 1:2]
+        dx, dy = px - ax, py - ay  # (n, V)
+        t = np.clip((dx * ex + dy * ey) * inv_len2, 0.0, 1.0)
+        dx -= t * ex
+        dy -= t * ey
+        dist = np.sqrt(np.min(dx * dx + dy * dy, axis=1))
         # Even-odd rule: count edges crossing the horizontal ray to +x.
-        py = p[..., 1]
-        px = p[..., 0]
-        straddles = (a[None, :, 1] > py) != (b[None, :, 1] > py)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            x_cross = a[None, :, 0] + (py - a[None, :, 1]) * ab[None, :, 0] / ab[None, :, 1]
+        straddles = (ay > py) != (by > py)
+        x_cross = ax + (py - ay) * slope
         inside = np.count_nonzero(straddles & (px < x_cross), axis=1) % 2 == 1
         out[start : start + chunk] = np.where(inside, -dist, dist)
     return out

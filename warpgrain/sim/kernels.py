@@ -39,7 +39,15 @@ NS = 4
 GAP = 2
 """Penetrating nodes at most this many indices apart belong to the same patch."""
 LEHMER_Q = 12
-"""Order of the Lehmer mean that defines a patch's depth (see the `warpgrain.sim` docstring)."""
+"""Order of the Lehmer mean that defines a patch's depth (see the `warpgrain.sim` docstring);
+`upow` hard-codes it."""
+
+# patch scratch rows: float fields ...
+PF_SW, PF_PX, PF_PY, PF_DMAX, PF_EXT, PF_SQ, PF_SQ1, PF_AX, PF_AY, PF_MX, PF_MY, PF_BQ, PF_BM = range(13)
+NPF = 13
+# ... and int fields
+PI_CNT, PI_FIRST, PI_LAST = range(3)
+NPI = 3
 
 STAT_VMAX = 0
 STAT_DISP = 1
@@ -68,8 +76,6 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
     ``frictional`` (mu > 0) and has one grain type (``single_type``) or several."""
     F = {"float32": wp.float32, "float64": wp.float64}[dtype]
     V2 = wp.types.vector(2, F)
-    V8 = wp.types.vector(2 * NP, F)
-    I8 = wp.types.vector(2 * NP, wp.int32)
     V4 = wp.types.vector(NS, F)
     FRICTION = frictional
     SINGLE = single_type
@@ -124,32 +130,12 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
         zeta_s: F
         mu: F
 
-    @wp.struct
-    class Patches:
-        """Up to 2 * NP contact patches of one pair (direction 0 in [0, NP), direction 1 after).
-
-        Sums run over the penetrating nodes k of a patch with boundary share w, penetration d,
-        u = d / dmax, normal nu (direction of the force on the pair's first grain) and position r
-        relative to the centre of the grain owning the nodes. `finish_patches` turns them into
-        the patch depth delta_q (order-Q Lehmer mean of d), its gradient G, H and contact point.
-        """
-
-        sw: V8  # sum w d                      -> (unused after finish)
-        px: V8  # sum w d r                    -> contact point (world), m
-        py: V8
-        dmax: V8  # deepest penetration, m
-        ext: V8  # half length of the patch along the boundary, m
-        sq: V8  # sum w u^Q                    -> delta_q, m
-        sq1: V8  # sum w u^(Q+1)               -> delta_q / dmax
-        aqx: V8  # sum w u^Q nu                -> G = d delta_q / d x_a (force direction)
-        aqy: V8
-        amx: V8  # sum w u^(Q-1) nu
-        amy: V8
-        bq: V8  # sum w u^Q (r x nu)           -> H = d delta_q / d angle_a about the owner, m
-        bm: V8  # sum w u^(Q-1) (r x nu)
-        cnt: I8  # number of penetrating nodes
-        first: I8  # local index of the first node
-        last: I8  # local index of the last node
+    # ------------------------------------------------------------------ contact patches
+    # A patch lives in per-thread scratch rows pf[p, s, :] (floats) and pn[p, s, :] (ints), so
+    # that the node loop updates it in place instead of copying a large local struct.
+    # Sums run over the patch's penetrating nodes with boundary share w, penetration d,
+    # u = d / dmax, normal nu (direction of the force on the pair's first grain) and position r
+    # relative to the patch's reference centre (the centre of the grain owning the nodes).
 
     @wp.func
     def rot(c: F, s: F, p: V2):
@@ -176,219 +162,117 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
             return gr.type[i]
 
     @wp.func
-    def patches_new():
-        P = Patches()
-        for s in range(2 * NP):
-            P.first[s] = -1
-        return P
+    def upow(u: F):
+        """(u^(Q-1), u^Q) for Q = LEHMER_Q = 12, by multiplication."""
+        u2 = u * u
+        u4 = u2 * u2
+        u11 = u4 * u4 * u2 * u
+        return u11, u11 * u
 
     @wp.func
-    def patch_rescale(P: Patches, s: int, new_max: F):
+    def pt_init(pf: wp.array3d(dtype=F), pn: wp.array3d(dtype=wp.int32), p: int, s: int, kl: int):
+        for f in range(NPF):
+            pf[p, s, f] = ZERO
+        pn[p, s, PI_CNT] = 0
+        pn[p, s, PI_FIRST] = kl
+        pn[p, s, PI_LAST] = kl
+
+    @wp.func
+    def pt_rescale(pf: wp.array3d(dtype=F), p: int, s: int, new_max: F):
         # the u-power sums are relative to dmax: rescale them when dmax grows
-        if P.dmax[s] > ZERO:
-            f = P.dmax[s] / new_max
-            fm = wp.pow(f, FQ - ONE)
-            fq = fm * f
-            P.sq[s] = P.sq[s] * fq
-            P.sq1[s] = P.sq1[s] * fq * f
-            P.aqx[s] = P.aqx[s] * fq
-            P.aqy[s] = P.aqy[s] * fq
-            P.bq[s] = P.bq[s] * fq
-            P.amx[s] = P.amx[s] * fm
-            P.amy[s] = P.amy[s] * fm
-            P.bm[s] = P.bm[s] * fm
-        P.dmax[s] = new_max
-        return P
+        old = pf[p, s, PF_DMAX]
+        if old > ZERO:
+            fm, fq = upow(old / new_max)
+            f = old / new_max
+            pf[p, s, PF_SQ] = pf[p, s, PF_SQ] * fq
+            pf[p, s, PF_SQ1] = pf[p, s, PF_SQ1] * fq * f
+            pf[p, s, PF_AX] = pf[p, s, PF_AX] * fq
+            pf[p, s, PF_AY] = pf[p, s, PF_AY] * fq
+            pf[p, s, PF_BQ] = pf[p, s, PF_BQ] * fq
+            pf[p, s, PF_MX] = pf[p, s, PF_MX] * fm
+            pf[p, s, PF_MY] = pf[p, s, PF_MY] * fm
+            pf[p, s, PF_BM] = pf[p, s, PF_BM] * fm
+        pf[p, s, PF_DMAX] = new_max
 
     @wp.func
-    def patch_add(P: Patches, s: int, w: F, d: F, r: V2, nw: V2):
-        if d > P.dmax[s]:
-            P = patch_rescale(P, s, d)
-        u = d / P.dmax[s]
-        um = wp.pow(u, FQ - ONE)
-        uq = um * u
+    def pt_add(pf: wp.array3d(dtype=F), pn: wp.array3d(dtype=wp.int32), p: int, s: int, kl: int, w: F, d: F,
+               r: V2, nw: V2):
+        if d > pf[p, s, PF_DMAX]:
+            pt_rescale(pf, p, s, d)
+        u = d / pf[p, s, PF_DMAX]
+        um, uq = upow(u)
         rn = cross(r, nw)
         wd = w * d
-        P.sw[s] = P.sw[s] + wd
-        P.px[s] = P.px[s] + wd * r[0]
-        P.py[s] = P.py[s] + wd * r[1]
-        P.sq[s] = P.sq[s] + w * uq
-        P.sq1[s] = P.sq1[s] + w * uq * u
-        P.aqx[s] = P.aqx[s] + w * uq * nw[0]
-        P.aqy[s] = P.aqy[s] + w * uq * nw[1]
-        P.amx[s] = P.amx[s] + w * um * nw[0]
-        P.amy[s] = P.amy[s] + w * um * nw[1]
-        P.bq[s] = P.bq[s] + w * uq * rn
-        P.bm[s] = P.bm[s] + w * um * rn
-        P.cnt[s] = P.cnt[s] + 1
-        return P
+        wq = w * uq
+        wm = w * um
+        pf[p, s, PF_SW] = pf[p, s, PF_SW] + wd
+        pf[p, s, PF_PX] = pf[p, s, PF_PX] + wd * r[0]
+        pf[p, s, PF_PY] = pf[p, s, PF_PY] + wd * r[1]
+        pf[p, s, PF_SQ] = pf[p, s, PF_SQ] + wq
+        pf[p, s, PF_SQ1] = pf[p, s, PF_SQ1] + wq * u
+        pf[p, s, PF_AX] = pf[p, s, PF_AX] + wq * nw[0]
+        pf[p, s, PF_AY] = pf[p, s, PF_AY] + wq * nw[1]
+        pf[p, s, PF_MX] = pf[p, s, PF_MX] + wm * nw[0]
+        pf[p, s, PF_MY] = pf[p, s, PF_MY] + wm * nw[1]
+        pf[p, s, PF_BQ] = pf[p, s, PF_BQ] + wq * rn
+        pf[p, s, PF_BM] = pf[p, s, PF_BM] + wm * rn
+        pn[p, s, PI_CNT] = pn[p, s, PI_CNT] + 1
+        pn[p, s, PI_LAST] = kl
 
     @wp.func
-    def patch_merge(P: Patches, dst: int, src: int):
-        m = wp.max(P.dmax[dst], P.dmax[src])
-        P = patch_rescale(P, dst, m)
-        P = patch_rescale(P, src, m)
-        P.sw[dst] = P.sw[dst] + P.sw[src]
-        P.px[dst] = P.px[dst] + P.px[src]
-        P.py[dst] = P.py[dst] + P.py[src]
-        P.sq[dst] = P.sq[dst] + P.sq[src]
-        P.sq1[dst] = P.sq1[dst] + P.sq1[src]
-        P.aqx[dst] = P.aqx[dst] + P.aqx[src]
-        P.aqy[dst] = P.aqy[dst] + P.aqy[src]
-        P.amx[dst] = P.amx[dst] + P.amx[src]
-        P.amy[dst] = P.amy[dst] + P.amy[src]
-        P.bq[dst] = P.bq[dst] + P.bq[src]
-        P.bm[dst] = P.bm[dst] + P.bm[src]
-        P.cnt[dst] = P.cnt[dst] + P.cnt[src]
-        P.cnt[src] = 0
-        return P
+    def pt_shift(pf: wp.array3d(dtype=F), p: int, s: int, dlt: V2):
+        # new reference centre = old one - dlt (r -> r + dlt)
+        pf[p, s, PF_BQ] = pf[p, s, PF_BQ] + cross(dlt, V2(pf[p, s, PF_AX], pf[p, s, PF_AY]))
+        pf[p, s, PF_BM] = pf[p, s, PF_BM] + cross(dlt, V2(pf[p, s, PF_MX], pf[p, s, PF_MY]))
+        pf[p, s, PF_PX] = pf[p, s, PF_PX] + dlt[0] * pf[p, s, PF_SW]
+        pf[p, s, PF_PY] = pf[p, s, PF_PY] + dlt[1] * pf[p, s, PF_SW]
 
     @wp.func
-    def patches_close(P: Patches, base: int, cur: int, n_nodes: int, h_node: F):
-        # A run that wraps past node 0 was split in two: join the last patch to the first.
-        if cur >= 1:
-            if P.first[base] + (n_nodes - P.last[base + cur]) <= GAP:
-                P = patch_merge(P, base, base + cur)
-        for s in range(NP):
-            P.ext[base + s] = HALF * F(P.cnt[base + s] + 1) * h_node
-        return P
+    def pt_merge(pf: wp.array3d(dtype=F), pn: wp.array3d(dtype=wp.int32), p: int, dst: int, src: int):
+        m = wp.max(pf[p, dst, PF_DMAX], pf[p, src, PF_DMAX])
+        pt_rescale(pf, p, dst, m)
+        pt_rescale(pf, p, src, m)
+        for f in range(NPF):
+            if f != PF_DMAX and f != PF_EXT:
+                pf[p, dst, f] = pf[p, dst, f] + pf[p, src, f]
+        pf[p, dst, PF_EXT] = wp.max(pf[p, dst, PF_EXT], pf[p, src, PF_EXT])
+        pn[p, dst, PI_CNT] = pn[p, dst, PI_CNT] + pn[p, src, PI_CNT]
+        pn[p, src, PI_CNT] = 0
 
     @wp.func
-    def scan_nodes(
-        P: Patches,
-        base: int,
-        geo: Geometry,
-        ta: int,
-        tb: int,
-        xa: V2,
-        ca: F,
-        sa: F,
-        xb: V2,
-        cb: F,
-        sb: F,
-        sign: F,
-    ):
-        """Nodes of grain a (type ta, pose xa, angle cos/sin ca, sa) against the level set of grain
-        b; penetrating nodes go into patches base .. base + NP - 1. Normals are +-grad phi_b in
-        world coordinates (sign = +1: force on a; -1: on b). Returns (P, node tests, samples)."""
-        # q = Rb^T (xa + Ra p - xb) = Rrel p + o
-        cr = ca * cb + sa * sb
-        sr = sa * cb - ca * sb
-        o = rot_t(cb, sb, xa - xb)
-        rb = geo.t_radius[tb]
-        rb2 = rb * rb
-        ls0 = geo.t_ls_start[tb]
-        nx = geo.t_ls_nx[tb]
-        gxmax = F(nx - 1)
-        gymax = F(geo.t_ls_ny[tb] - 1)
-        org = geo.t_ls_origin[tb]
-        inv_h = geo.t_ls_inv_h[tb]
-        node0 = geo.t_node_start[ta]
-        c0 = geo.t_chunk_start[ta]
-        c1 = c0 + geo.t_chunk_count[ta]
-        tests = int(0)
-        samples = int(0)
-        cur = int(-1)
-        last_k = int(-1000)
-        for c in range(c0, c1):
-            qc = rot(cr, sr, geo.chunk_center[c]) + o
-            lim = rb + geo.chunk_radius[c]
-            if wp.dot(qc, qc) > lim * lim:
-                continue
-            for k in range(geo.chunk_begin[c], geo.chunk_end[c]):
-                p = geo.node_pos[k]
-                q = rot(cr, sr, p) + o
-                tests += 1
-                if wp.dot(q, q) >= rb2:
-                    continue
-                gx = (q[0] - org[0]) * inv_h
-                gy = (q[1] - org[1]) * inv_h
-                if gx < ZERO or gy < ZERO or gx >= gxmax or gy >= gymax:
-                    continue
-                ix = int(gx)
-                iy = int(gy)
-                fx = gx - F(ix)
-                fy = gy - F(iy)
-                b0 = ls0 + iy * nx + ix
-                v00 = geo.ls[b0]
-                v10 = geo.ls[b0 + 1]
-                v01 = geo.ls[b0 + nx]
-                v11 = geo.ls[b0 + nx + 1]
-                samples += 1
-                a0 = v00 + (v10 - v00) * fx
-                a1 = v01 + (v11 - v01) * fx
-                phi = a0 + (a1 - a0) * fy
-                if phi >= ZERO:
-                    continue
-                # gradient of the bilinear interpolant (b's frame)
-                gxv = ((v10 - v00) * (ONE - fy) + (v11 - v01) * fy) * inv_h
-                gyv = (a1 - a0) * inv_h
-                kl = k - node0
-                if cur < 0 or kl - last_k > GAP:
-                    if cur < NP - 1:
-                        cur += 1
-                        P.first[base + cur] = kl
-                last_k = kl
-                P.last[base + cur] = kl
-                nw = rot(cb, sb, V2(gxv, gyv)) * sign
-                P = patch_add(P, base + cur, geo.node_w[k], -phi, rot(ca, sa, p), nw)
-        P = patches_close(P, base, cur, geo.t_node_count[ta], geo.t_h_node[ta])
-        return P, tests, samples
+    def pt_close(pf: wp.array3d(dtype=F), pn: wp.array3d(dtype=wp.int32), p: int, base: int, n_patch: int,
+                 n_nodes: int, h_node: F):
+        """Join a run that wraps past node 0 (split in two), set each patch's half length."""
+        if n_patch >= 2:
+            if pn[p, base, PI_FIRST] + (n_nodes - pn[p, base + n_patch - 1, PI_LAST]) <= GAP:
+                pt_merge(pf, pn, p, base, base + n_patch - 1)
+        for s in range(base, base + n_patch):
+            pf[p, s, PF_EXT] = HALF * F(pn[p, s, PI_CNT] + 1) * h_node
 
     @wp.func
-    def finish_patches(P: Patches, n_patch: int, x0: V2, x1: V2):
-        """Sums -> delta_q (sq), delta_q / dmax (sq1), G (aqx, aqy), H (bq), contact point (px,
-        py, world). Patches s < NP were formed by the grain at x0, the others by the grain at x1.
-        Degenerate patches get cnt = 0."""
-        for s in range(n_patch):
-            if P.cnt[s] > 0:
-                if P.sw[s] > ZERO and P.sq[s] > ZERO:
-                    xo = x0
-                    if s >= NP:
-                        xo = x1
-                    inv = ONE / P.sq[s]
-                    rr = P.sq1[s] * inv
-                    gx = (FQ1 * P.aqx[s] - FQ * rr * P.amx[s]) * inv
-                    gy = (FQ1 * P.aqy[s] - FQ * rr * P.amy[s]) * inv
-                    hh = (FQ1 * P.bq[s] - FQ * rr * P.bm[s]) * inv
-                    if gx * gx + gy * gy > ZERO:
-                        P.sq1[s] = rr
-                        P.sq[s] = rr * P.dmax[s]
-                        P.aqx[s] = gx
-                        P.aqy[s] = gy
-                        P.bq[s] = hh
-                        P.px[s] = xo[0] + P.px[s] / P.sw[s]
-                        P.py[s] = xo[1] + P.py[s] / P.sw[s]
-                        P.amx[s] = xo[0]  # remember the owner's centre
-                        P.amy[s] = xo[1]
-                    else:
-                        P.cnt[s] = 0
-                else:
-                    P.cnt[s] = 0
-        return P
+    def pt_finish(pf: wp.array3d(dtype=F), p: int, s: int, xo: V2):
+        """(delta_q, delta_q / dmax, G, H, contact point (world)) of patch s with reference centre xo.
 
-    @wp.func
-    def dedupe(P: Patches):
-        """The same contact seen from both grains: keep the deeper view."""
-        for s in range(NP, 2 * NP):
-            if P.cnt[s] > 0:
-                for r in range(NP):
-                    if P.cnt[r] > 0 and P.cnt[s] > 0:
-                        dx = P.px[s] - P.px[r]
-                        dy = P.py[s] - P.py[r]
-                        lim = P.ext[s] + P.ext[r]
-                        if dx * dx + dy * dy < lim * lim:
-                            if P.sq[s] > P.sq[r]:
-                                P.cnt[r] = 0
-                            else:
-                                P.cnt[s] = 0
-        return P
+        delta_q = sum w d^(Q+1) / sum w d^Q (order-Q Lehmer mean of the penetrations), G its
+        gradient with respect to the position of the pair's first grain (the direction and
+        distribution of the normal force), H its gradient with respect to a rotation about xo."""
+        inv = ONE / pf[p, s, PF_SQ]
+        rr = pf[p, s, PF_SQ1] * inv
+        g = V2(FQ1 * pf[p, s, PF_AX] - FQ * rr * pf[p, s, PF_MX],
+               FQ1 * pf[p, s, PF_AY] - FQ * rr * pf[p, s, PF_MY]) * inv
+        h = (FQ1 * pf[p, s, PF_BQ] - FQ * rr * pf[p, s, PF_BM]) * inv
+        c = xo + V2(pf[p, s, PF_PX], pf[p, s, PF_PY]) / pf[p, s, PF_SW]
+        return rr * pf[p, s, PF_DMAX], rr, g, h, c
 
     @wp.func
     def patch_force(
         law: Law,
-        P: Patches,
-        s: int,
+        dq: F,
+        rr: F,
+        G: V2,
+        H: F,
+        xo: V2,
+        c: V2,
         xa: V2,
         xb: V2,
         va: V2,
@@ -399,22 +283,17 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
         m_eff: F,
         dt: F,
     ):
-        """Force of patch s on body a (the pair's first grain), torques on a and b, and the new
-        tangential spring elongation xi.
+        """Force of one patch on body a (the pair's first grain), torques on a and b, and the
+        new tangential spring elongation xi.
 
-        Normal: U = k_n delta_q^2 / 2 with a Rayleigh dashpot on d(delta_q)/dt, so the node forces
-        are (k_n delta_q + c rate) G distributed as the gradient of delta_q; c = 2 zeta sqrt(m k)
-        / (delta_q / dmax) keeps the restitution at e_n whether one or many nodes carry the
-        contact. Friction acts at the contact point."""
-        dq = P.sq[s]
-        G = V2(P.aqx[s], P.aqy[s])
-        H = P.bq[s]
-        xo = V2(P.amx[s], P.amy[s])
-        c = V2(P.px[s], P.py[s])
-        # relative velocity field u(x) = v_a(x) - v_b(x) at the owner's centre; spin difference
+        Normal: U = k_n delta_q^2 / 2 with a dashpot on d(delta_q)/dt, so the node forces are
+        (k_n delta_q + c rate) * gradient of delta_q; c = 2 zeta sqrt(m k) / (delta_q / dmax) keeps
+        the restitution at e_n whether one or many nodes carry the contact. Friction acts at the
+        contact point c with the Coulomb cap mu * k_n * delta_q * |G|."""
+        # relative velocity field u(x) = v_a(x) - v_b(x) at the reference centre; spin difference
         uo = (va + perp(wa, xo - xa)) - (vb + perp(wb, xo - xb))
         rate = -(wp.dot(uo, G) + (wa - wb) * H)
-        cn = F(2.0) * law.zeta_n * wp.sqrt(m_eff * law.k_n) / P.sq1[s]
+        cn = F(2.0) * law.zeta_n * wp.sqrt(m_eff * law.k_n) / rr
         mag = law.k_n * dq + cn * rate
         f = G * mag
         tq_a = mag * (H + cross(xo - xa, G))
@@ -425,8 +304,7 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
             rb = c - xb
             vr = (va + perp(wa, ra)) - (vb + perp(wb, rb))
             gl = wp.length(G)
-            n = G / gl
-            t = V2(-n[1], n[0])
+            t = V2(-G[1], G[0]) / gl
             vt = wp.dot(vr, t)
             xi = xi_old + vt * dt
             cs = F(2.0) * law.zeta_s * wp.sqrt(m_eff * law.k_s)
@@ -439,7 +317,7 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
             f = f + f_t
             tq_a = tq_a + cross(ra, f_t)
             tq_b = tq_b - cross(rb, f_t)
-        return f, tq_a, tq_b, xi, c
+        return f, tq_a, tq_b, xi
 
     @wp.func
     def match_slot(old_flags: int, claimed: int, old_px: V4, old_py: V4, pl: V2, tol: F):
@@ -462,7 +340,7 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
         gr: Grains,
         law: Law,
         pos: wp.array(dtype=V2),
-        ang: wp.array(dtype=F),
+        rot_cs: wp.array(dtype=V2),
         vel: wp.array(dtype=V2),
         omg: wp.array(dtype=F),
         pair_i: wp.array(dtype=wp.int32),
@@ -471,6 +349,8 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
         h_flags: wp.array(dtype=wp.int32),
         h_xi: wp.array2d(dtype=F),
         h_pt: wp.array2d(dtype=V2),
+        pf: wp.array3d(dtype=F),
+        pn: wp.array3d(dtype=wp.int32),
         dt: F,
         force: wp.array(dtype=V2),
         torque: wp.array(dtype=F),
@@ -485,23 +365,122 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
         xi_ = pos[i]
         xj_ = pos[j]
         dxy = xj_ - xi_
-        rr = gr.radius[i] + gr.radius[j]
-        if wp.dot(dxy, dxy) >= rr * rr:
+        rr_ = gr.radius[i] + gr.radius[j]
+        if wp.dot(dxy, dxy) >= rr_ * rr_:
             h_flags[p] = 0
             return
         ti = grain_type(gr, i)
         tj = grain_type(gr, j)
-        ci = wp.cos(ang[i])
-        si = wp.sin(ang[i])
-        cj = wp.cos(ang[j])
-        sj = wp.sin(ang[j])
-        P = patches_new()
-        P, t0, s0 = scan_nodes(P, 0, geo, ti, tj, xi_, ci, si, xj_, cj, sj, ONE)
-        P, t1, s1 = scan_nodes(P, NP, geo, tj, ti, xj_, cj, sj, xi_, ci, si, -ONE)
-        P = finish_patches(P, 2 * NP, xi_, xj_)
-        P = dedupe(P)
+        csi = rot_cs[i]
+        csj = rot_cs[j]
+        ci = csi[0]
+        si = csi[1]
+        cj = csj[0]
+        sj = csj[1]
+        tests = int(0)
+        samples = int(0)
+        n0 = int(0)
+        n1 = int(0)
+        # --- narrowphase: nodes of i in j's level set (dirn 0), then nodes of j in i's (dirn 1)
+        for dirn in range(2):
+            ta = ti
+            tb = tj
+            xa = xi_
+            xb = xj_
+            ca = ci
+            sa = si
+            cb = cj
+            sb = sj
+            sgn = ONE
+            if dirn == 1:
+                ta = tj
+                tb = ti
+                xa = xj_
+                xb = xi_
+                ca = cj
+                sa = sj
+                cb = ci
+                sb = si
+                sgn = -ONE
+            base = dirn * NP
+            # node q in b's frame: Rb^T (xa + Ra p - xb) = Rrel p + o
+            cr = ca * cb + sa * sb
+            sr = sa * cb - ca * sb
+            o = rot_t(cb, sb, xa - xb)
+            rb = geo.t_radius[tb]
+            rb2 = rb * rb
+            ls0 = geo.t_ls_start[tb]
+            nx = geo.t_ls_nx[tb]
+            gxmax = F(nx - 1)
+            gymax = F(geo.t_ls_ny[tb] - 1)
+            org = geo.t_ls_origin[tb]
+            inv_h = geo.t_ls_inv_h[tb]
+            node0 = geo.t_node_start[ta]
+            c0 = geo.t_chunk_start[ta]
+            cur = int(-1)
+            last_k = int(-1000)
+            for ch in range(c0, c0 + geo.t_chunk_count[ta]):
+                qc = rot(cr, sr, geo.chunk_center[ch]) + o
+                lim = rb + geo.chunk_radius[ch]
+                if wp.dot(qc, qc) > lim * lim:
+                    continue
+                for k in range(geo.chunk_begin[ch], geo.chunk_end[ch]):
+                    pk = geo.node_pos[k]
+                    q = rot(cr, sr, pk) + o
+                    tests += 1
+                    if wp.dot(q, q) >= rb2:
+                        continue
+                    gx = (q[0] - org[0]) * inv_h
+                    gy = (q[1] - org[1]) * inv_h
+                    if gx < ZERO or gy < ZERO or gx >= gxmax or gy >= gymax:
+                        continue
+                    ix = int(gx)
+                    iy = int(gy)
+                    fx = gx - F(ix)
+                    fy = gy - F(iy)
+                    b0 = ls0 + iy * nx + ix
+                    v00 = geo.ls[b0]
+                    v10 = geo.ls[b0 + 1]
+                    v01 = geo.ls[b0 + nx]
+                    v11 = geo.ls[b0 + nx + 1]
+                    samples += 1
+                    a0 = v00 + (v10 - v00) * fx
+                    a1 = v01 + (v11 - v01) * fx
+                    phi = a0 + (a1 - a0) * fy
+                    if phi >= ZERO:
+                        continue
+                    # gradient of the bilinear interpolant, b's frame -> world, force on i
+                    gxv = ((v10 - v00) * (ONE - fy) + (v11 - v01) * fy) * inv_h
+                    gyv = (a1 - a0) * inv_h
+                    nw = rot(cb, sb, V2(gxv, gyv)) * sgn
+                    kl = k - node0
+                    if cur < 0 or kl - last_k > GAP:
+                        if cur < NP - 1:
+                            cur += 1
+                            pt_init(pf, pn, p, base + cur, kl)
+                    last_k = kl
+                    pt_add(pf, pn, p, base + cur, kl, geo.node_w[k], -phi, rot(ca, sa, pk), nw)
+            pt_close(pf, pn, p, base, cur + 1, geo.t_node_count[ta], geo.t_h_node[ta])
+            if dirn == 0:
+                n0 = cur + 1
+            else:
+                n1 = cur + 1
 
-        # old history (read all before writing: the update is in place)
+        # --- one contact seen from both grains: merge the two views into one patch
+        dlt = xj_ - xi_
+        for s in range(NP, NP + n1):
+            if pn[p, s, PI_CNT] > 0:
+                cs_ = dlt + V2(pf[p, s, PF_PX], pf[p, s, PF_PY]) / pf[p, s, PF_SW]
+                for r in range(n0):
+                    if pn[p, r, PI_CNT] > 0 and pn[p, s, PI_CNT] > 0:
+                        cr_ = V2(pf[p, r, PF_PX], pf[p, r, PF_PY]) / pf[p, r, PF_SW]
+                        lim = pf[p, s, PF_EXT] + pf[p, r, PF_EXT]
+                        dd = cs_ - cr_
+                        if wp.dot(dd, dd) < lim * lim:
+                            pt_shift(pf, p, s, dlt)
+                            pt_merge(pf, pn, p, r, s)
+
+        # --- old tangential history (read all before writing: the update is in place)
         old_flags = int(0)
         old_xi = V4()
         old_px = V4()
@@ -515,6 +494,7 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
                     old_px[s] = hp[0]
                     old_py[s] = hp[1]
 
+        # --- forces
         mi = gr.mass[i]
         mj = gr.mass[j]
         m_eff = mi * mj / (mi + mj)
@@ -530,25 +510,38 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
         dmax = ZERO
         elastic = ZERO
         for s in range(2 * NP):
-            if P.cnt[s] > 0 and m < NS:
-                dmax = wp.max(dmax, P.dmax[s])
-                elastic = elastic + HALF * law.k_n * P.sq[s] * P.sq[s]
-                xi_old = ZERO
-                pl = V2()
-                if wp.static(FRICTION):
-                    pl = rot_t(ci, si, V2(P.px[s], P.py[s]) - xi_)
-                    best = match_slot(old_flags, claimed, old_px, old_py, pl, P.ext[s] + geo.t_h_node[ti])
-                    if best >= 0:
-                        claimed = claimed | (1 << best)
-                        xi_old = old_xi[best]
-                f, ta, tb, xi_new, c = patch_force(law, P, s, xi_, xj_, vi, vj, wi, wj, xi_old, m_eff, dt)
-                if wp.static(FRICTION):
-                    h_xi[p, m] = xi_new
-                    h_pt[p, m] = pl
-                f_i = f_i + f
-                tq_i = tq_i + ta
-                tq_j = tq_j + tb
-                m += 1
+            valid = False
+            xo = xi_
+            if s < NP:
+                valid = s < n0
+            else:
+                valid = s - NP < n1
+                xo = xj_
+            if valid:
+                valid = pn[p, s, PI_CNT] > 0
+            if valid and m < NS:
+                dq, rr, G, H, cp = pt_finish(pf, p, s, xo)
+                if wp.dot(G, G) > ZERO:
+                    dmax = wp.max(dmax, pf[p, s, PF_DMAX])
+                    elastic = elastic + HALF * law.k_n * dq * dq
+                    xi_old = ZERO
+                    pl = V2()
+                    if wp.static(FRICTION):
+                        pl = rot_t(ci, si, cp - xi_)
+                        best = match_slot(old_flags, claimed, old_px, old_py, pl,
+                                          pf[p, s, PF_EXT] + geo.t_h_node[ti])
+                        if best >= 0:
+                            claimed = claimed | (1 << best)
+                            xi_old = old_xi[best]
+                    f, ta_, tb_, xi_new = patch_force(law, dq, rr, G, H, xo, cp, xi_, xj_, vi, vj, wi, wj, xi_old,
+                                                      m_eff, dt)
+                    if wp.static(FRICTION):
+                        h_xi[p, m] = xi_new
+                        h_pt[p, m] = pl
+                    f_i = f_i + f
+                    tq_i = tq_i + ta_
+                    tq_j = tq_j + tb_
+                    m += 1
         h_flags[p] = (1 << m) - 1
         if m > 0:
             wp.atomic_add(force, i, f_i)
@@ -556,11 +549,10 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
             wp.atomic_add(torque, i, tq_i)
             wp.atomic_add(torque, j, tq_j)
             wp.atomic_max(overlap, i, dmax / wp.min(gr.d_eq[i], gr.d_eq[j]))
-        wp.atomic_add(counters, COUNT_TESTS, wp.float64(t0 + t1))
-        wp.atomic_add(counters, COUNT_SAMPLES, wp.float64(s0 + s1))
-        wp.atomic_add(counters, COUNT_CONTACTS, wp.float64(m))
-        if m > 0:
             wp.atomic_add(counters, COUNT_ELASTIC, wp.float64(elastic))
+        wp.atomic_add(counters, COUNT_TESTS, wp.float64(tests))
+        wp.atomic_add(counters, COUNT_SAMPLES, wp.float64(samples))
+        wp.atomic_add(counters, COUNT_CONTACTS, wp.float64(m))
 
     @wp.kernel(module="unique", enable_backward=False)
     def wall_forces(
@@ -570,12 +562,14 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
         wall_point: wp.array(dtype=V2),
         wall_normal: wp.array(dtype=V2),
         pos: wp.array(dtype=V2),
-        ang: wp.array(dtype=F),
+        rot_cs: wp.array(dtype=V2),
         vel: wp.array(dtype=V2),
         omg: wp.array(dtype=F),
         w_flags: wp.array(dtype=wp.int32),
         w_xi: wp.array2d(dtype=F),
         w_pt: wp.array2d(dtype=V2),
+        pf: wp.array3d(dtype=F),
+        pn: wp.array3d(dtype=wp.int32),
         dt: F,
         force: wp.array(dtype=V2),
         torque: wp.array(dtype=F),
@@ -587,8 +581,9 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
         x = pos[i]
         r_b = gr.radius[i]
         t = grain_type(gr, i)
-        c = wp.cos(ang[i])
-        s = wp.sin(ang[i])
+        cs_ = rot_cs[i]
+        c = cs_[0]
+        s = cs_[1]
         v = vel[i]
         w = omg[i]
         m_eff = gr.mass[i]
@@ -609,7 +604,6 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
             if wp.dot(x - pw, nw) >= r_b:
                 w_flags[slot] = 0
                 continue
-            P = patches_new()
             cur = int(-1)
             last_k = int(-1000)
             for ch in range(c0, c1):
@@ -626,12 +620,10 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
                     if cur < 0 or kl - last_k > GAP:
                         if cur < NP - 1:
                             cur += 1
-                            P.first[cur] = kl
+                            pt_init(pf, pn, i, cur, kl)
                     last_k = kl
-                    P.last[cur] = kl
-                    P = patch_add(P, cur, geo.node_w[k], -phi, r, nw)
-            P = patches_close(P, 0, cur, geo.t_node_count[t], h_node)
-            P = finish_patches(P, NP, x, x)
+                    pt_add(pf, pn, i, cur, kl, geo.node_w[k], -phi, r, nw)
+            pt_close(pf, pn, i, 0, cur + 1, geo.t_node_count[t], h_node)
 
             old_flags = int(0)
             old_xi = V4()
@@ -647,35 +639,37 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
                         old_py[q] = pq[1]
             claimed = int(0)
             m = int(0)
-            for sp in range(NP):
-                if P.cnt[sp] > 0:
-                    dmax = wp.max(dmax, P.dmax[sp])
-                    elastic = elastic + HALF * law.k_n * P.sq[sp] * P.sq[sp]
-                    xi_old = ZERO
-                    pl = V2()
-                    if wp.static(FRICTION):
-                        pl = rot_t(c, s, V2(P.px[sp], P.py[sp]) - x)
-                        best = match_slot(old_flags, claimed, old_px, old_py, pl, P.ext[sp] + h_node)
-                        if best >= 0:
-                            claimed = claimed | (1 << best)
-                            xi_old = old_xi[best]
-                    f, ta, tb, xi_new, cp = patch_force(law, P, sp, x, x, v, V2(), w, ZERO, xi_old, m_eff, dt)
-                    if wp.static(FRICTION):
-                        w_xi[slot, m] = xi_new
-                        w_pt[slot, m] = pl
-                    f_tot = f_tot + f
-                    tq_tot = tq_tot + ta
-                    m += 1
+            for sp in range(cur + 1):
+                if pn[i, sp, PI_CNT] > 0:
+                    dq, rr, G, H, cp = pt_finish(pf, i, sp, x)
+                    if wp.dot(G, G) > ZERO:
+                        dmax = wp.max(dmax, pf[i, sp, PF_DMAX])
+                        elastic = elastic + HALF * law.k_n * dq * dq
+                        xi_old = ZERO
+                        pl = V2()
+                        if wp.static(FRICTION):
+                            pl = rot_t(c, s, cp - x)
+                            best = match_slot(old_flags, claimed, old_px, old_py, pl, pf[i, sp, PF_EXT] + h_node)
+                            if best >= 0:
+                                claimed = claimed | (1 << best)
+                                xi_old = old_xi[best]
+                        f, ta_, tb_, xi_new = patch_force(law, dq, rr, G, H, x, cp, x, x, v, V2(), w, ZERO, xi_old,
+                                                          m_eff, dt)
+                        if wp.static(FRICTION):
+                            w_xi[slot, m] = xi_new
+                            w_pt[slot, m] = pl
+                        f_tot = f_tot + f
+                        tq_tot = tq_tot + ta_
+                        m += 1
             w_flags[slot] = (1 << m) - 1
             n_contacts += m
         if n_contacts > 0:
             force[i] = force[i] + f_tot
             torque[i] = torque[i] + tq_tot
             wp.atomic_max(overlap, i, dmax / gr.d_eq[i])
+            wp.atomic_add(counters, COUNT_ELASTIC, wp.float64(elastic))
         wp.atomic_add(counters, COUNT_TESTS, wp.float64(tests))
         wp.atomic_add(counters, COUNT_CONTACTS, wp.float64(n_contacts))
-        if n_contacts > 0:
-            wp.atomic_add(counters, COUNT_ELASTIC, wp.float64(elastic))
 
     @wp.kernel(module="unique", enable_backward=False)
     def integrate(
@@ -692,16 +686,24 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
         ang_out: wp.array(dtype=F),
         vel_out: wp.array(dtype=V2),
         omg_out: wp.array(dtype=F),
+        rot_out: wp.array(dtype=V2),
     ):
         i = wp.tid()
         v = vel_in[i] + (force[i] * gr.inv_mass[i] + gravity) * dt
         w = omg_in[i] + torque[i] * gr.inv_inertia[i] * dt
         pos_out[i] = pos_in[i] + v * dt
-        ang_out[i] = ang_in[i] + w * dt
+        a = ang_in[i] + w * dt
+        ang_out[i] = a
+        rot_out[i] = V2(wp.cos(a), wp.sin(a))
         vel_out[i] = v
         omg_out[i] = w
         force[i] = V2()
         torque[i] = ZERO
+
+    @wp.kernel(module="unique", enable_backward=False)
+    def rotations(ang: wp.array(dtype=F), rot_out: wp.array(dtype=V2)):
+        i = wp.tid()
+        rot_out[i] = V2(wp.cos(ang[i]), wp.sin(ang[i]))
 
     @wp.kernel(module="unique", enable_backward=False)
     def reset_stats(stats: wp.array(dtype=wp.float64)):
@@ -902,6 +904,7 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
         pair_forces=pair_forces,
         wall_forces=wall_forces,
         integrate=integrate,
+        rotations=rotations,
         reset_stats=reset_stats,
         monitor=monitor,
         grid_assign=grid_assign,

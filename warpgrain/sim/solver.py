@@ -137,6 +137,10 @@ class Solver:
         self._overlap_seen = wp.zeros(n, dtype=F, device=dev)
         self._stats = wp.zeros(K.N_STATS, dtype=wp.float64, device=dev)
         self._counters = wp.zeros(K.N_COUNTERS, dtype=wp.float64, device=dev)
+        self._pf = wp.zeros((0, 2 * K.NP, K.NPF), dtype=F, device=dev)
+        self._pn = wp.zeros((0, 2 * K.NP, K.NPI), dtype=wp.int32, device=dev)
+        self._wpf = wp.zeros((n, K.NP, K.NPF), dtype=F, device=dev)
+        self._wpn = wp.zeros((n, K.NP, K.NPI), dtype=wp.int32, device=dev)
         self._grid: dict[str, wp.array] = {}
         self._grid_cells = 0
         self._seqs: dict = {}
@@ -161,19 +165,30 @@ class Solver:
         return p.dt_factor * math.sqrt(model.critical_mass / max(p.k_n, p.k_s))
 
     # ------------------------------------------------------------------ kernels
-    def _launch_step(self, s_in: State, s_out: State, dt: float) -> None:
+    def _patch_scratch(self, capacity: int) -> tuple[wp.array, wp.array]:
+        """Per-pair patch scratch rows for ``capacity`` pairs (grown, never shrunk)."""
+        if self._pf.shape[0] < capacity:
+            m = self.model
+            cap = int(capacity)
+            self._pf = wp.zeros((cap, 2 * K.NP, K.NPF), dtype=m.k.F, device=m.device)
+            self._pn = wp.zeros((cap, 2 * K.NP, K.NPI), dtype=wp.int32, device=m.device)
+            self._seqs.clear()  # recorded launches point at the old arrays
+        return self._pf, self._pn
+
+    def _launch_forces(self, s_in: State, cs: ContactState, dt: float, force: wp.array, torque: wp.array,
+                       overlap: wp.array, counters: wp.array) -> None:
         m = self.model
         k = m.k
-        cs = s_in.contacts
         b = cs.active
         F = k.F
+        cap = cs.pair_i[b].shape[0]
+        pf, pn = self._patch_scratch(cap)
         wp.launch(
             k.pair_forces,
-            dim=cs.pair_i[b].shape[0],
-            inputs=[m.geometry, m.grains, m.law, s_in.positions, s_in.angles, s_in.velocities,
+            dim=cap,
+            inputs=[m.geometry, m.grains, m.law, s_in.positions, s_in.rotations, s_in.velocities,
                     s_in.omegas, cs.pair_i[b], cs.pair_j[b], cs.pair_count[b], cs.h_flags[b],
-                    cs.h_xi[b], cs.h_pt[b], F(dt), self._force, self._torque, self._overlap,
-                    self._counters],
+                    cs.h_xi[b], cs.h_pt[b], pf, pn, F(dt), force, torque, overlap, counters],
             device=m.device,
         )
         if m.n_walls:
@@ -181,16 +196,22 @@ class Solver:
                 k.wall_forces,
                 dim=m.n_grains,
                 inputs=[m.geometry, m.grains, m.law, m.wall_point, m.wall_normal, s_in.positions,
-                        s_in.angles, s_in.velocities, s_in.omegas, cs.w_flags, cs.w_xi, cs.w_pt, F(dt),
-                        self._force, self._torque, self._overlap, self._counters],
+                        s_in.rotations, s_in.velocities, s_in.omegas, cs.w_flags, cs.w_xi, cs.w_pt, self._wpf,
+                        self._wpn, F(dt), force, torque, overlap, counters],
                 device=m.device,
             )
+
+    def _launch_step(self, s_in: State, s_out: State, dt: float) -> None:
+        m = self.model
+        k = m.k
+        F = k.F
+        self._launch_forces(s_in, s_in.contacts, dt, self._force, self._torque, self._overlap, self._counters)
         wp.launch(
             k.integrate,
             dim=m.n_grains,
             inputs=[m.grains, m.gravity, s_in.positions, s_in.angles, s_in.velocities, s_in.omegas,
                     self._force, self._torque, F(dt), s_out.positions, s_out.angles, s_out.velocities,
-                    s_out.omegas],
+                    s_out.omegas, s_out.rotations],
             device=m.device,
         )
 
@@ -458,7 +479,8 @@ class Solver:
             if n_steps == 1:
                 self._launch_step(state, twin, self.dt)
                 for a, b in ((state.positions, twin.positions), (state.angles, twin.angles),
-                             (state.velocities, twin.velocities), (state.omegas, twin.omegas)):
+                             (state.velocities, twin.velocities), (state.omegas, twin.omegas),
+                             (state.rotations, twin.rotations)):
                     wp.copy(a, b)
                 st = self._read_stats(state)
             else:
@@ -513,33 +535,16 @@ class Solver:
         the scratch ContactState and the float64 work counters of one force evaluation."""
         m = self.model
         scratch = State(m, state.positions, state.angles, state.velocities, state.omegas,
-                        ContactState(m, capacity=state.contacts.capacity))
+                        ContactState(m, capacity=state.contacts.capacity), state.rotations)
         self.build_pairs(scratch, skin=0.0)
         cs = scratch.contacts
-        b = cs.active
         dev, F, V2 = m.device, m.k.F, m.k.V2
         n = m.n_grains
         force = wp.zeros(n, dtype=V2, device=dev)
         torque = wp.zeros(n, dtype=F, device=dev)
         overlap = wp.zeros(n, dtype=F, device=dev)
         counters = wp.zeros(K.N_COUNTERS, dtype=wp.float64, device=dev)
-        wp.launch(
-            m.k.pair_forces,
-            dim=cs.pair_i[b].shape[0],
-            inputs=[m.geometry, m.grains, m.law, state.positions, state.angles, state.velocities, state.omegas,
-                    cs.pair_i[b], cs.pair_j[b], cs.pair_count[b], cs.h_flags[b], cs.h_xi[b], cs.h_pt[b],
-                    F(0.0), force, torque, overlap, counters],
-            device=dev,
-        )
-        if m.n_walls:
-            wp.launch(
-                m.k.wall_forces,
-                dim=n,
-                inputs=[m.geometry, m.grains, m.law, m.wall_point, m.wall_normal, state.positions,
-                        state.angles, state.velocities, state.omegas, cs.w_flags, cs.w_xi, cs.w_pt, F(0.0),
-                        force, torque, overlap, counters],
-                device=dev,
-            )
+        self._launch_forces(scratch, cs, 0.0, force, torque, overlap, counters)
         return cs, counters.numpy().copy()
 
     def contact_pairs(self, state: State) -> np.ndarray:

@@ -87,18 +87,25 @@ class State:
     - ``angles``: (n,) float, rad, rotation of each grain from its type's local frame.
     - ``velocities``: (n,) vec2, m/s, centroid velocities.
     - ``omegas``: (n,) float, rad/s, angular velocities (counter-clockwise positive).
+    - ``rotations``: (n,) vec2, (cos, sin) of ``angles``; derived, kept in sync by the solver
+      (call :meth:`sync_rotations` after writing ``angles`` directly).
     - ``contacts``: `ContactState` (neighbour list and tangential history), shared with the twin
       state a solver alternates with.
     - ``time``: float, s, simulated time; ``steps``: int, steps taken (host-side bookkeeping).
     """
 
     def __init__(self, model, positions: wp.array, angles: wp.array, velocities: wp.array,
-                 omegas: wp.array, contacts: ContactState | None = None) -> None:
+                 omegas: wp.array, contacts: ContactState | None = None,
+                 rotations: wp.array | None = None) -> None:
         self.model = model
         self.positions = positions
         self.angles = angles
         self.velocities = velocities
         self.omegas = omegas
+        if rotations is None:
+            rotations = wp.empty(angles.shape[0], dtype=model.k.V2, device=model.device)
+            wp.launch(model.k.rotations, dim=angles.shape[0], inputs=[angles, rotations], device=model.device)
+        self.rotations = rotations
         self.contacts = contacts if contacts is not None else ContactState(model)
         self.time = 0.0
         self.steps = 0
@@ -140,13 +147,19 @@ class State:
             wp.empty_like(self.velocities, device=dev),
             wp.empty_like(self.omegas, device=dev),
             self.contacts,
+            wp.empty_like(self.rotations, device=dev),
         )
         return t
+
+    def sync_rotations(self) -> None:
+        """Recompute ``rotations`` from ``angles``."""
+        m = self.model
+        wp.launch(m.k.rotations, dim=self.angles.shape[0], inputs=[self.angles, self.rotations], device=m.device)
 
     def copy(self) -> State:
         """Deep copy, including the contact history."""
         s = State(self.model, wp.clone(self.positions), wp.clone(self.angles), wp.clone(self.velocities),
-                  wp.clone(self.omegas), self.contacts.copy())
+                  wp.clone(self.omegas), self.contacts.copy(), wp.clone(self.rotations))
         s.time = self.time
         s.steps = self.steps
         return s
@@ -157,6 +170,7 @@ class State:
         wp.copy(self.angles, other.angles)
         wp.copy(self.velocities, other.velocities)
         wp.copy(self.omegas, other.omegas)
+        wp.copy(self.rotations, other.rotations)
         self.contacts = other.contacts
         self.time = other.time
         self.steps = other.steps

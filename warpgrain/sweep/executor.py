@@ -26,9 +26,10 @@ nothing but the task it was running, and that task is retried.
 Worker deaths: a task whose worker process dies (segfault, OOM kill, ``os._exit``) is retried on a
 fresh worker; a task that kills its worker on every try is given up after ``max_worker_deaths``
 deaths and surfaces as a `WorkerDiedError` outcome for that task alone. Both backends learn which
-task killed a worker by re-running the tasks that were in flight during a crash one at a time
-("quarantine"): the local backend after every crash, Dask after its own retries
-(``distributed.scheduler.allowed-failures``) gave up on a task that shared a dying worker.
+task killed a worker by re-running suspects one at a time ("quarantine"): the local backend reruns
+the tasks that were in flight during a crash as usual, and quarantines those in flight during a
+second one; Dask quarantines the tasks its own retries (``distributed.scheduler.allowed-failures``)
+gave up on because they shared a dying worker.
 """
 
 from __future__ import annotations
@@ -174,7 +175,7 @@ class LocalExecutor(Executor):
         mp_context: "spawn" (default, portable) or "forkserver" (POSIX; faster start). "fork" is
             refused: a forked Warp/torch runtime can deadlock.
         max_worker_deaths: a task is given up (outcome `WorkerDiedError`) after killing this many
-            workers while running alone.
+            workers while running alone (after it was in flight during two crashes).
     """
 
     backend = "local"
@@ -222,15 +223,29 @@ class LocalExecutor(Executor):
         source = iter(tasks)
         exhausted = False
         inflight: dict[Future, T] = {}
-        quarantine: deque[T] = deque()  # in flight during a crash: rerun alone to find the culprit
-        deaths: dict[int, int] = {}  # id(task) -> deaths while running alone
+        retry: deque[T] = deque()  # in flight during one crash: rerun first, in parallel as usual
+        quarantine: deque[T] = deque()  # in flight during two crashes: rerun alone, to find culprits
+        suspicion: dict[int, int] = {}  # id(task) -> crashes it was in flight for (not alone)
+        deaths: dict[int, int] = {}  # id(task) -> crashes while running alone
         finished = False
 
-        def submit(task: T) -> bool:
+        def take() -> T | None:
+            nonlocal exhausted
+            if retry:
+                return retry.popleft()
+            if exhausted:
+                return None
+            try:
+                return next(source)
+            except StopIteration:
+                exhausted = True
+                return None
+
+        def submit(task: T, back: deque[T]) -> bool:
             try:
                 inflight[self._get_pool().submit(fn, task)] = task
             except BrokenProcessPool:  # a worker died since the last look: submit after the rebuild
-                quarantine.appendleft(task)
+                back.appendleft(task)
                 return False
             return True
 
@@ -251,15 +266,13 @@ class LocalExecutor(Executor):
                 if quarantine:
                     # Alone in the pool, a crash is attributable to this very task.
                     if not inflight:
-                        broken = not submit(quarantine.popleft())
+                        broken = not submit(quarantine.popleft(), quarantine)
                 else:
-                    while not exhausted and len(inflight) < limit:
-                        try:
-                            task = next(source)
-                        except StopIteration:
-                            exhausted = True
+                    while len(inflight) < limit:
+                        task = take()
+                        if task is None:
                             break
-                        if not submit(task):
+                        if not submit(task, retry):
                             broken = True
                             break
                 crashed: list[T] = []
@@ -272,7 +285,7 @@ class LocalExecutor(Executor):
                         alone = not inflight and len(crashed) == 1 and not broken
                         yield from outcomes(list(inflight), crashed)
                 elif not broken:
-                    if exhausted and not quarantine:
+                    if exhausted and not retry and not quarantine:
                         break
                     continue
                 if not (crashed or broken):
@@ -290,12 +303,16 @@ class LocalExecutor(Executor):
                                 f"(crash, out of memory or os._exit); giving up on it"
                             ),
                         )
-                        continue
+                    else:
+                        quarantine.append(task)
+                    continue
                 logging.getLogger(__name__).warning(
-                    "a worker process died; rerunning the %d task(s) it may have held one at a time",
-                    len(crashed),
+                    "a worker process died; rerunning the %d task(s) that were in flight", len(crashed)
                 )
-                quarantine.extend(crashed)
+                for task in crashed:
+                    suspicion[id(task)] = suspicion.get(id(task), 0) + 1
+                    # Once is bad luck (or a task that fails once); twice, find out who it is.
+                    (quarantine if suspicion[id(task)] >= 2 else retry).append(task)
             finished = True
         finally:
             if not finished:

@@ -228,6 +228,7 @@ class ResultStore:
         fd, tmp = tempfile.mkstemp(prefix=self.path.name + ".", suffix=".tmp", dir=self.path.parent)
         os.close(fd)
         try:
+            _chmod_default(tmp)
             conn = sqlite3.connect(tmp, isolation_level=None)
             try:
                 conn.execute(f"PRAGMA application_id = {APPLICATION_ID}")
@@ -499,6 +500,7 @@ class ResultStore:
         os.close(fd)
         try:
             pq.write_table(tbl, tmp)
+            _chmod_default(tmp)
             os.replace(tmp, target)
         finally:
             with contextlib.suppress(FileNotFoundError):
@@ -544,7 +546,15 @@ def _atomic(target: Path, mode: str, **kw: Any) -> Iterator[Any]:
     try:
         with os.fdopen(fd, mode, **kw) as fh:
             yield fh
+        _chmod_default(tmp)
         os.replace(tmp, target)
     finally:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
+
+
+def _chmod_default(path: str) -> None:
+    # mkstemp makes 0600 files; give ours the permissions an ordinary open() would (0666 - umask).
+    mask = os.umask(0)
+    os.umask(mask)
+    os.chmod(path, 0o666 & ~mask)

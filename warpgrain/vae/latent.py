@@ -7,6 +7,11 @@ the components come in order of decreasing variance of mu. Decoding goes back th
 map, the decoder, and `warpgrain.shape.raster.image_to_grain` at 0.045 m per pixel (paper,
 Table 3), which rejects broken decodes (several pieces, holes, too small) with the reason.
 
+Only a few directions of a trained VAE carry information (``pca.scale`` falls by orders of
+magnitude after the first handful); whitening divides by that scale, so the trailing components of
+an *encoded* z_L are dominated by magnified float round-off, while *decoding* any z_L is well
+conditioned (large trailing components move z only a little).
+
 The paper's subspace is S = {(0, -4, z3, z4, 0, ..., 0)} (eq. 6; components 2, 3 and 4 in its
 1-based numbering are indices 1, 2, 3 here), sampled on an 11 x 11 grid of step 0.8 on [-4, 4]^2.
 
