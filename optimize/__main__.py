@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import re
 import sys
 from typing import Any, NoReturn
 
@@ -126,6 +127,20 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _join_negative_values(argv: list[str]) -> list[str]:
+    """``--bounds -4,4,-4,4`` -> ``--bounds=-4,4,-4,4``: argparse would read the value as an option."""
+    out: list[str] = []
+    i = 0
+    while i < len(argv):
+        if argv[i] == "--bounds" and i + 1 < len(argv) and re.match(r"^-[\d.]", argv[i + 1]):
+            out.append(f"--bounds={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(argv[i])
+        i += 1
+    return out
+
+
 def _positive(name: str, value: Any) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < 1:
         raise UserError(f"{name} must be an integer >= 1, got {value!r}")
@@ -134,7 +149,7 @@ def _positive(name: str, value: Any) -> int:
 
 def run(argv: list[str] | None = None) -> dict[str, Any]:
     """Parse ``argv``, run the search or grid, print where everything is; returns result.json's dict."""
-    args = build_parser().parse_args(argv)
+    args = build_parser().parse_args(_join_negative_values(sys.argv[1:] if argv is None else list(argv)))
     from optimize.objective import FunctionEvaluator, PackingEvaluator, check_objective
     from optimize.space import parse_bounds
 

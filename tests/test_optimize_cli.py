@@ -19,6 +19,7 @@ from optimize.__main__ import main
         (["--budget", "-3"], "--budget must be an integer >= 1"),
         (["--budget", "ten"], "invalid int value"),
         (["--bounds=-5,4,-4,4"], "leave S's box [-4, 4]^2"),
+        (["--bounds", "-5,4,-4,4"], "leave S's box [-4, 4]^2"),
         (["--bounds=-4,4,-4,9"], "leave S's box [-4, 4]^2"),
         (["--bounds=nan,4,-4,4"], "NaN"),
         (["--objective", "mix", "--weight", "nan"], "--weight must be a number in [0, 1]"),

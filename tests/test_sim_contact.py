@@ -98,7 +98,7 @@ def test_head_on_disks_momentum_and_restitution():
     p0 = m1 * v - m2 * v
     rows = record(solver, state, int((0.02 / (2 * v) + 1.5 * tc) / solver.dt))
     scale = (m1 + m2) * v
-    for _, _, vel, om in rows:
+    for _, _, vel, _ in rows:
         p = m1 * vel[0] + m2 * vel[1]
         assert abs(p[0] - p0) < 1e-5 * scale  # float32 round-off
         assert abs(p[1]) < 1e-5 * scale

@@ -16,7 +16,9 @@ def total_energy(solver, state):
 def test_elastic_frictionless_gas_conserves_energy():
     """Disks and squares, e = 1, mu = 0, no gravity, in a closed box: the total energy (kinetic +
     elastic) drifts by < 1 % in 1e4 steps."""
-    mat = get_preset("paper").replace(k_n=1e7, k_s=1e7, mu=0.0, e_n=1.0, e_s=1.0, gravity=0.0)
+    # dt_factor 0.05: each collision's energy error is ~ (omega dt)^2 (symplectic Euler across the
+    # kink where a contact starts), so elastic collisions need a finer step than dissipative ones
+    mat = get_preset("paper").replace(k_n=1e7, k_s=1e7, mu=0.0, e_n=1.0, e_s=1.0, gravity=0.0, dt_factor=0.05)
     shapes = [disk_grain(1.0, n_nodes=80), rectangle_grain(1.6, 1.2, n_nodes=80)]
     rng = np.random.default_rng(3)
     n = 24
@@ -38,7 +40,7 @@ def test_elastic_frictionless_gas_conserves_energy():
 @pytest.fixture(scope="module")
 def settled_pile():
     """A small frictional pile of disks, squares and C grains settled in a narrow box."""
-    mat = get_preset("paper").replace(k_n=1e8, k_s=1e8, rest_time=0.2)
+    mat = get_preset("paper").replace(k_n=1e8, k_s=1e8, rest_speed=1e-3, rest_time=0.2)
     shapes = [disk_grain(0.5, n_nodes=60), rectangle_grain(0.9, 0.8, n_nodes=60),
               c_grain(0.6, 0.35, 1.4, n_nodes=90)]
     model, state = pluviation(shapes, 12, box=Box(6.0, 20.0), seed=5, params=mat, spacing=1.5, per_row=4,
@@ -93,8 +95,9 @@ def test_same_seed_same_result_on_cpu():
 
 def test_dt_far_above_stable_raises():
     mat = get_preset("paper").replace(k_n=1e8, k_s=1e8)
-    model, state = drop(disk_grain(1.0), 1.5, velocity=(0.0, -5.0), params=mat)
-    solver = Solver(model, dt=30 * Solver.stable_dt(model))
+    model, state = drop(disk_grain(1.0), 1.05, velocity=(0.0, -0.5), params=mat)
+    # omega dt = 3.3 on the floor contact: symplectic Euler is unstable beyond 2
+    solver = Solver(model, dt=40 * Solver.stable_dt(model))
     with pytest.raises(SimulationUnstable) as info:
         solver.run(state, t_max=5.0)
     err = info.value

@@ -421,7 +421,9 @@ def plot_latent_maps(
             p = np.asarray(points, dtype=np.float64)
             ax.plot(p[:, 0], p[:, 1], "w+", ms=7, mew=1.5, label="search")
         if finite.size:
-            for which, color in (("max", "white"), ("min", "0.6")):
+            # A flat map has one extreme, not two: draw the max inset only.
+            extremes = (("max", "white"), ("min", "0.6")) if vmax > vmin else (("max", "white"),)
+            for which, color in extremes:
                 flat = np.where(ok, values, -np.inf if which == "max" else np.inf)
                 flat_index = int(np.argmax(flat) if which == "max" else np.argmin(flat))
                 j, i = np.unravel_index(flat_index, values.shape)

@@ -19,29 +19,41 @@ Two entry points share one implementation:
   periodic chord-length cubic spline through them, evaluated at the points themselves (as the
   authors' code re-fits a spline to its samples). It is vectorised over B.
 - `describe` turns an arbitrary polygon into such 500 points first (`boundary_points`) and then calls
-  the batched path, so on a curve of 500 evenly spaced points (the GA's curve, ``Grain.from_curve(cp,
-  n_samples=500)``) both give the same numbers to round-off.
+  the same code, so on a curve of 500 evenly spaced points (the GA's curve, ``Grain.from_curve(cp,
+  n_samples=500)``) both give the same numbers to round-off (tested to 1e-9).
 
 How a polygon becomes the spline (`boundary_points`). A polygon file is the grain boundary with
 straight edges (the level set and mass properties use it so), yet it may be a dense sample of a
 smooth curve (a 400-vertex ellipse) or a true polygon (a 4-vertex square). A spline through the
-vertices alone would turn the square into a disk. So the spline starts through the vertices and knots
-are inserted at the midpoints of the edges that the spline leaves by more than
-``SPLINE_TOLERANCE * sqrt(area)`` (long straight edges, sharp corners), until it follows every edge;
-then 500 points are taken uniformly in the spline's chord-length parameter. A 64-vertex bean or a
-400-vertex ellipse is thus splined through its vertices as given, a square stays a square whose
-corners are rounded below the 500-point resolution (R ~ 0), and a polygon that already has exactly
-500 evenly spaced vertices (largest edge at most twice the mean) is taken as the 500 points.
+vertices alone would turn the square into a disk. So the spline starts through the vertices, and
+an edge gets a knot at its midpoint when the spline leaves it by more than ``SPLINE_TOLERANCE *
+sqrt(area)`` (long straight edges, sharp corners) or when it is more than ``GRADING`` times as long
+as a neighbouring edge (so that knot spacing changes gently), repeatedly, until neither holds; the
+500 points are then uniform in that spline's chord-length parameter and rho is that spline's, at
+the points. A 64-vertex bean or a 400-vertex ellipse is thus splined through its vertices as
+given, a square stays a square whose corners are rounded below the 500-point resolution (R ~ 0.006),
+and a polygon that already has exactly 500 evenly spaced vertices (largest edge at most twice the
+mean: the GA's curve) is taken as the 500 points themselves. For `describe`, C and A are those of
+the polygon itself and r_max is the distance from the inscribed centre found on the 500 points to
+the polygon itself.
 
-r_max is the radius of the largest circle inside the polygon of the points. It is found by the
-shrinking-ball construction: the largest circle tangent at boundary point i with inward normal n_i
-that contains no other point has radius min_j |d_ij|^2 / (2 n_i . d_ij) over points j with
-n_i . d_ij > 0 (d_ij = p_j - p_i); r_max is the largest such radius over the boundary. A coarse pass
-(every 8th tangent point against every 4th point) locates the best two candidates, a fine pass
-moves the tangent point along the boundary in steps of 1/40 point spacing against the points near
-the constraining ones, and the final radius is the exact distance from the centre found to the
-polygon, so it is a true inscribed circle (an underestimate by at most a few 1e-4 relative; see the
-tests for the measured error against shapely's maximum_inscribed_circle).
+One consequence of "a cubic spline through the boundary", stated here because tests measure it:
+where curvature jumps (a straight side meeting a circular arc), a C2 cubic interpolant overshoots
+the jump by ~12%, so a rounded rectangle's R comes out 0.86-1.0 times corner radius / half side,
+depending on how its arcs are sampled. On smooth curves (the GA's) the spline is accurate to
+O(h^2): an ellipse's R is b/a within 1e-4.
+
+r_max is the radius of the largest circle inside the polygon of the points, found with shrinking
+balls: the largest circle tangent at a boundary point p with inward normal n that contains no point
+p_j has curvature max_j 2 n.(p_j - p) / |p_j - p|^2, and r_max is the largest such radius over the
+boundary. A coarse pass (every M/50-th tangent point against every M/125-th point) scores each gap
+between coarse tangent points, including the narrow peak where the binding point jumps (a circle
+touching three places); the four best gaps are searched with tangent points moving along the spline
+(steps of 2 samples against the coarse points, then 2/5, 2/25 and 1/50 samples against
+full-resolution windows about the binding points), and the radius is the exact distance from the
+centre found to the polygon, so it is a true inscribed circle. Measured against
+shapely.maximum_inscribed_circle on ~12,000 random GA-like curves: never more than 3.4e-4 below it
+(see tests/test_descriptors.py).
 """
 
 from __future__ import annotations
@@ -68,10 +80,8 @@ EVEN_SPACING = 2.0
 """A polygon with exactly N_POINTS vertices whose largest edge is at most this times the mean is
 taken as the N_POINTS points as it is."""
 
-N_CONSTRAINTS = 5
-"""Distinct constraining places kept per candidate ball in the fine r_max search."""
 HULL_DIRECTIONS = 32
-"""Directions whose extreme points seed the batched convex hull (any number >= 8 is exact)."""
+"""Directions whose extreme points seed the batched convex hull (more: fewer rounds, more setup)."""
 
 DESCRIPTOR_KEYS = ("R", "C", "A", "area", "r_max", "n_corners")
 """The keys `describe` returns first, in this order (the CLI contract)."""
@@ -433,7 +443,7 @@ def _inscribed(spline: _Spline, orient: np.ndarray, normals: np.ndarray) -> tupl
     # Fine 1: tangent points every 2 samples over +-si, against every sj-th point (all of the
     # boundary, so no constraining place is missed; the coarse spacing overestimates by its sagitta).
     pj = p[:, J]
-    s, k1, bind = _best_tangent(spline, orient, pj, tol, s, float(si), si + 1)
+    s, k1, bind = _best_tangent(spline, orient, pj, tol, s, 0.6 * si, 7)
     keep = np.argsort(k1, axis=1)[:, :2]  # the two largest balls go on
     s = np.take_along_axis(s, keep, axis=1)
     bind = np.take_along_axis(bind, keep[..., None], axis=1)
@@ -474,14 +484,12 @@ def batch_inscribed_radius(curves: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Radius (B,) and centre (B, 2) of the largest circle inside each closed polygon ``curves``
     (B, M, 2) (either winding), using the spline through the points for tangents.
 
-    Shrinking balls (see the module docstring): a coarse pass, every ``M // 50``-th tangent point
-    against every ``M // 125``-th point, picks the two best tangent points from distinct places (two
-    lobes of a bean may nearly tie) and, for each, the ``N_CONSTRAINTS`` most constraining places;
-    the tangent point then moves along the spline in steps of 2, 2/5, 2/25 and 1/50 point spacing against
-    full-resolution windows about those places. The radius is the exact distance from the centre
-    to the polygon (so the circle is truly inscribed); the nearest place to the centre then joins
-    the constraints and the fine search runs once more, which catches a constraint the coarse pass
-    ranked too low.
+    Shrinking balls, as the module docstring describes: a coarse pass scores every gap between
+    coarse tangent points (including narrow three-contact peaks); the four best gaps are searched
+    with the tangent point moving along the spline, first against the coarse points, then against
+    full-resolution windows about the binding points; the radius is the exact distance from the
+    centre to the polygon (a true inscribed circle), after which the polygon's nearest place to the
+    centre joins the windows and the last searches run once more.
     """
     p = np.asarray(curves, dtype=np.float64)
     shift = p.mean(axis=1, keepdims=True)

@@ -19,12 +19,15 @@ Definitions:
   finger. The paper's threshold is 7 at grain area 300 (``REFERENCE.md``); the scale-free default
   is ``BOTTLENECK_REL * sqrt(area)`` with BOTTLENECK_REL = 7 / sqrt(300) = 0.404. An ellipse of
   aspect ratio 0.2 (the GA's most elongated target) is not a bottleneck by this rule; a peanut
-  whose waist is narrower than 0.4 sqrt(area) is.
+  whose waist is narrower than 0.404 sqrt(area) is; so is a finger thinner than that and longer
+  than about 1.5 times its width.
 - Sharp corner: a corner (see `warpgrain.shape.descriptors`) with rho / r_max < 0.08.
 
-Costs (measured, see the tests' module docstring and the report): for B = 50 curves of 500
-points, both batched checks together take a few ms; the hierarchical tests below make them exact
-(no pair is missed) while testing only a few thousand segment or point pairs per curve.
+Cost: the hierarchical tests below are exact (no pair is missed: tests compare them with shapely
+and with brute force on hundreds of random curves) while testing only a few thousand segment or
+point pairs per smooth curve; for B = 50 curves of 500 points both together take ~4 ms of CPU
+on an unloaded core of the 2-core dev box (measured 8-13 ms there under load ~10, with a numpy
+reference op 2.8x slower than unloaded).
 """
 
 from __future__ import annotations

@@ -42,33 +42,40 @@ b's level set by bilinear interpolation, and the other way round; node chunks an
 b's bounding circle are skipped first.
 
 Contact law (Table 3 of the paper, linear spring-dashpot) and how forces scale with node count.
-DECISION: forces do *not* scale with the number of nodes in contact. Penetrating nodes that are
-consecutive along a grain's boundary form a contact patch, and each patch is one linear
-spring-dashpot:
+DECISION: a contact's stiffness does not grow with the number of nodes in contact. Penetrating
+nodes that are consecutive along a boundary (gaps of <= 2 nodes) form a contact *patch*; the
+patches of both grains that describe the same contact are merged into one. Each patch is one
+linear spring in its depth
 
-- normal: F_n = k_n delta - c_n v_n, with delta the deepest node penetration, the normal the
-  mean of the level-set gradients weighted by penetration * boundary share (`Grain.node_weights`),
-  the contact point the same weighted mean of the node positions, and
-  c_n = 2 zeta_n sqrt(m_eff k_n), zeta = -ln e / sqrt(pi^2 + ln^2 e), m_eff = m_a m_b/(m_a + m_b)
-  (m_a against a wall). F_n is not clipped at zero, so it is exactly the linear model whose
-  restitution is e_n and whose contact time is pi / (omega_0 sqrt(1 - zeta^2));
-- tangential: a spring xi along the tangent with history (carried from step to step by matching
-  patches by their contact point in the first grain's body frame), F_t = -k_s xi - c_s v_t with
-  c_s from e_s likewise, capped by Coulomb at mu * k_n * delta (the elastic part of the normal
-  force: the dashpot's impulse over a contact integrates to zero, so in gross sliding the
-  tangential impulse is exactly mu times the normal impulse); when sliding, xi is reset so the
-  spring plus dashpot equal the cap;
-- the same contact seen from both grains is counted once (the deeper view);
-- up to 4 patches per direction and pair are resolved (non-convex grains touching at several
-  places), each with its own history.
+    delta_q = sum_k w_k d_k^(Q+1) / sum_k w_k d_k^Q        (Q = 12, w_k = boundary share)
 
-Why: the paper's per-node forces make the contact stiffness proportional to the number of nodes
-in contact, which grows with node density, overlap and orientation, so restitution and contact
-time depend on node count and impact speed; weighting by boundary share (Feldfogel et al. 2023)
-converges under refinement but turns the linear spring into a ~delta^(3/2) law on curved
-surfaces, so e_n is no longer the restitution set. A patch spring keeps Table 3's k_n (N/m per m
-depth) and e_n meaning exactly and is independent of node count to second order in the node
-spacing (tests/test_sim_contact.py checks 1x, 2x and 4x nodes).
+the order-Q Lehmer mean of the node penetrations d_k: the deepest penetration for a curved
+contact or a corner (to within ~3 % when many nodes resolve it), the mean for a flat face pressed
+evenly. The normal force is -grad(k_n delta_q^2 / 2): each node pushes along its level-set
+gradient with its share of d(delta_q)/d(d_k), so the law is conservative (flat faces resting on
+flat faces get a proper, smooth rotational stiffness; no flutter), and with one node in contact it
+is exactly the paper's per-node spring k_n d. The dashpot acts on d(delta_q)/dt with
+c_n = 2 zeta_n sqrt(m_eff k_n) / (delta_q / d_max), zeta = -ln e / sqrt(pi^2 + ln^2 e),
+m_eff = m_a m_b / (m_a + m_b) (m_a against a wall). The normal force is not clipped at zero, so
+a contact is exactly the linear spring-dashpot whose restitution is e_n and whose duration is
+pi / (omega_0 sqrt(1 - zeta^2)) (a few % longer when many nodes share a curved contact).
+
+Tangential: a spring xi along the tangent with history (carried from step to step by matching
+patches by their contact point in the first grain's body frame; up to 4 patches per pair, e.g.
+non-convex grains touching at several places), F_t = -k_s xi - c_s v_t at the contact point
+(the penetration-weighted mean node position), c_s from e_s as c_n from e_n, capped by Coulomb at
+mu times the *elastic* normal force k_n delta_q |grad delta_q|: the dashpot's impulse over a
+contact integrates to zero, so in gross sliding the tangential impulse is exactly mu times the
+normal impulse. When sliding, xi is reset so spring plus dashpot equal the cap.
+
+Why not the alternatives: the paper's per-node forces make the contact stiffness proportional to
+the number of nodes in contact, which grows with node density, overlap and orientation, so
+restitution and contact time depend on node count and impact speed; weighting by boundary share
+(Feldfogel et al. 2023) converges under refinement but turns the linear spring into a
+~delta^(3/2) law on curved surfaces and ~delta^2 at corners, so e_n is no longer the restitution
+set; a plain deepest-node spring applied at the patch centre is node-count independent but not
+conservative, and a block resting on a face flutters. tests/test_sim_contact.py checks
+restitution and friction at 1x, 2x and 4x nodes (within 5 %).
 
 Walls: the paper's box (floor y = 0, sides x = 0 and x = width, open top) and any half-plane
 (`HalfPlane`, e.g. `HalfPlane.incline(theta)`), with the same law. Gravity -y. Integrator:

@@ -70,7 +70,7 @@ N_COUNTERS = 4
 """Layout of the float64 work counters (accumulated over a run)."""
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamespace:
     """Kernels and structs for float type ``dtype`` ("float32" | "float64") and a scene that is
     ``frictional`` (mu > 0) and has one grain type (``single_type``) or several."""
@@ -243,7 +243,7 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
     def pt_close(pf: wp.array3d(dtype=F), pn: wp.array3d(dtype=wp.int32), p: int, base: int, n_patch: int,
                  n_nodes: int, h_node: F):
         """Join a run that wraps past node 0 (split in two), set each patch's half length."""
-        if n_patch >= 2:
+        if n_patch >= 2:  # noqa: SIM102 - Warp evaluates both sides of "and"
             if pn[p, base, PI_FIRST] + (n_nodes - pn[p, base + n_patch - 1, PI_LAST]) <= GAP:
                 pt_merge(pf, pn, p, base, base + n_patch - 1)
         for s in range(base, base + n_patch):
@@ -322,7 +322,7 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
     @wp.func
     def match_slot(old_flags: int, claimed: int, old_px: V4, old_py: V4, pl: V2, tol: F):
         """History slot whose stored contact point (body frame) is nearest to pl within tol; -1 if none."""
-        best = int(-1)
+        best = int(-1)  # noqa: UP018 - a Warp dynamic variable, not a constant
         bestd = tol * tol
         for q in range(NS):
             if (old_flags >> q) & 1 == 1 and (claimed >> q) & 1 == 0:
@@ -377,10 +377,10 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
         si = csi[1]
         cj = csj[0]
         sj = csj[1]
-        tests = int(0)
-        samples = int(0)
-        n0 = int(0)
-        n1 = int(0)
+        tests = int(0)  # noqa: UP018 - a Warp dynamic variable, not a constant
+        samples = int(0)  # noqa: UP018 - a Warp dynamic variable, not a constant
+        n0 = int(0)  # noqa: UP018 - a Warp dynamic variable, not a constant
+        n1 = int(0)  # noqa: UP018 - a Warp dynamic variable, not a constant
         # --- narrowphase: nodes of i in j's level set (dirn 0), then nodes of j in i's (dirn 1)
         for dirn in range(2):
             ta = ti
@@ -417,8 +417,8 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
             inv_h = geo.t_ls_inv_h[tb]
             node0 = geo.t_node_start[ta]
             c0 = geo.t_chunk_start[ta]
-            cur = int(-1)
-            last_k = int(-1000)
+            cur = int(-1)  # noqa: UP018 - a Warp dynamic variable, not a constant
+            last_k = int(-1000)  # noqa: UP018 - a Warp dynamic variable, not a constant
             for ch in range(c0, c0 + geo.t_chunk_count[ta]):
                 qc = rot(cr, sr, geo.chunk_center[ch]) + o
                 lim = rb + geo.chunk_radius[ch]
@@ -454,7 +454,7 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
                     gyv = (a1 - a0) * inv_h
                     nw = rot(cb, sb, V2(gxv, gyv)) * sgn
                     kl = k - node0
-                    if cur < 0 or kl - last_k > GAP:
+                    if cur < 0 or kl - last_k > GAP:  # noqa: SIM102
                         if cur < NP - 1:
                             cur += 1
                             pt_init(pf, pn, p, base + cur, kl)
@@ -481,7 +481,7 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
                             pt_merge(pf, pn, p, r, s)
 
         # --- old tangential history (read all before writing: the update is in place)
-        old_flags = int(0)
+        old_flags = int(0)  # noqa: UP018 - a Warp dynamic variable, not a constant
         old_xi = V4()
         old_px = V4()
         old_py = V4()
@@ -505,8 +505,8 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
         f_i = V2()
         tq_i = ZERO
         tq_j = ZERO
-        claimed = int(0)
-        m = int(0)
+        claimed = int(0)  # noqa: UP018 - a Warp dynamic variable, not a constant
+        m = int(0)  # noqa: UP018 - a Warp dynamic variable, not a constant
         dmax = ZERO
         elastic = ZERO
         for s in range(2 * NP):
@@ -533,8 +533,8 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
                         if best >= 0:
                             claimed = claimed | (1 << best)
                             xi_old = old_xi[best]
-                    f, ta_, tb_, xi_new = patch_force(law, dq, rr, G, H, xo, cp, xi_, xj_, vi, vj, wi, wj, xi_old,
-                                                      m_eff, dt)
+                    f, ta_, tb_, xi_new = patch_force(law, dq, rr, G, H, xo, cp, xi_, xj_, vi, vj, wi, wj,
+                                                      xi_old, m_eff, dt)
                     if wp.static(FRICTION):
                         h_xi[p, m] = xi_new
                         h_pt[p, m] = pl
@@ -593,10 +593,10 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
         h_node = geo.t_h_node[t]
         f_tot = V2()
         tq_tot = ZERO
-        tests = int(0)
+        tests = int(0)  # noqa: UP018 - a Warp dynamic variable, not a constant
         dmax = ZERO
         elastic = ZERO
-        n_contacts = int(0)
+        n_contacts = int(0)  # noqa: UP018 - a Warp dynamic variable, not a constant
         for wi in range(n_walls):
             slot = i * n_walls + wi
             pw = wall_point[wi]
@@ -604,8 +604,8 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
             if wp.dot(x - pw, nw) >= r_b:
                 w_flags[slot] = 0
                 continue
-            cur = int(-1)
-            last_k = int(-1000)
+            cur = int(-1)  # noqa: UP018 - a Warp dynamic variable, not a constant
+            last_k = int(-1000)  # noqa: UP018 - a Warp dynamic variable, not a constant
             for ch in range(c0, c1):
                 xc = x + rot(c, s, geo.chunk_center[ch])
                 if wp.dot(xc - pw, nw) >= geo.chunk_radius[ch]:
@@ -617,7 +617,7 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
                     if phi >= ZERO:
                         continue
                     kl = k - node0
-                    if cur < 0 or kl - last_k > GAP:
+                    if cur < 0 or kl - last_k > GAP:  # noqa: SIM102
                         if cur < NP - 1:
                             cur += 1
                             pt_init(pf, pn, i, cur, kl)
@@ -625,7 +625,7 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
                     pt_add(pf, pn, i, cur, kl, geo.node_w[k], -phi, r, nw)
             pt_close(pf, pn, i, 0, cur + 1, geo.t_node_count[t], h_node)
 
-            old_flags = int(0)
+            old_flags = int(0)  # noqa: UP018 - a Warp dynamic variable, not a constant
             old_xi = V4()
             old_px = V4()
             old_py = V4()
@@ -637,8 +637,8 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
                         pq = w_pt[slot, q]
                         old_px[q] = pq[0]
                         old_py[q] = pq[1]
-            claimed = int(0)
-            m = int(0)
+            claimed = int(0)  # noqa: UP018 - a Warp dynamic variable, not a constant
+            m = int(0)  # noqa: UP018 - a Warp dynamic variable, not a constant
             for sp in range(cur + 1):
                 if pn[i, sp, PI_CNT] > 0:
                     dq, rr, G, H, cp = pt_finish(pf, i, sp, x)
@@ -649,12 +649,13 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
                         pl = V2()
                         if wp.static(FRICTION):
                             pl = rot_t(c, s, cp - x)
-                            best = match_slot(old_flags, claimed, old_px, old_py, pl, pf[i, sp, PF_EXT] + h_node)
+                            tol = pf[i, sp, PF_EXT] + h_node
+                            best = match_slot(old_flags, claimed, old_px, old_py, pl, tol)
                             if best >= 0:
                                 claimed = claimed | (1 << best)
                                 xi_old = old_xi[best]
-                        f, ta_, tb_, xi_new = patch_force(law, dq, rr, G, H, x, cp, x, x, v, V2(), w, ZERO, xi_old,
-                                                          m_eff, dt)
+                        f, ta_, tb_, xi_new = patch_force(law, dq, rr, G, H, x, cp, x, x, v, V2(), w, ZERO,
+                                                          xi_old, m_eff, dt)
                         if wp.static(FRICTION):
                             w_xi[slot, m] = xi_new
                             w_pt[slot, m] = pl
@@ -804,7 +805,7 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
         cx = c - cy * nx
         x = pos[i]
         ri = radius[i] + skin
-        n = int(0)
+        n = int(0)  # noqa: UP018 - a Warp dynamic variable, not a constant
         for gy in range(wp.max(cy - 1, 0), wp.min(cy + 2, ny)):
             for gx in range(wp.max(cx - 1, 0), wp.min(cx + 2, nx)):
                 cc = gy * nx + gx

@@ -16,7 +16,7 @@ import warp as wp
 
 from warpgrain.errors import UserError
 from warpgrain.shape.grain import Grain
-from warpgrain.sim import kernels as K
+from warpgrain.sim import kernels as kn
 from warpgrain.sim.presets import Material, get_preset
 
 wp.config.quiet = True  # older Warp
@@ -154,7 +154,7 @@ class Model:
         self.n_grains: int = int(self.type_of_grain.size)
         self.single_type: bool = len(self.grain_types) == 1
         self.frictional: bool = self.params.mu > 0.0
-        self.k = K.get_kernels(dtype, self.frictional, self.single_type)
+        self.k = kn.get_kernels(dtype, self.frictional, self.single_type)
         self.np_float = np.float32 if dtype == "float32" else np.float64
         self._build_types()
         self._build_grains()

@@ -85,7 +85,9 @@ def pluviation(
     if counts is not None:
         counts = [int(c) for c in counts]
         if len(counts) != len(shapes) or min(counts) < 0 or sum(counts) != n:
-            raise UserError(f"counts must give one non-negative count per shape summing to n = {n}, got {counts}")
+            raise UserError(
+                f"counts must give one non-negative count per shape summing to n = {n}, got {counts}"
+            )
         types = np.repeat(np.arange(len(shapes)), counts)
     else:
         types = np.arange(n) % len(shapes)
@@ -106,8 +108,9 @@ def pluviation(
     r_bound = np.array([g.bounding_radius for g in shapes])
     if 2.0 * r_bound.max() >= spacing:
         angles = _separate(shapes, types, positions, angles, spacing, rng)
-    return scene(shapes, types, positions, angles, velocities, None, box=box, params=params, device=device,
-                 dtype=dtype)
+    return scene(
+        shapes, types, positions, angles, velocities, None, box=box, params=params, device=device, dtype=dtype
+    )
 
 
 def _separate(shapes, types, positions, angles, spacing, rng) -> np.ndarray:
@@ -133,7 +136,9 @@ def _separate(shapes, types, positions, angles, spacing, rng) -> np.ndarray:
                 break
             angles[i] = rng.uniform(0.0, 2.0 * np.pi)
         else:
-            raise UserError(f"grain {i} overlaps its neighbours in every orientation tried; use a larger spacing")
+            raise UserError(
+                f"grain {i} overlaps its neighbours in every orientation tried; use a larger spacing"
+            )
     return angles
 
 
@@ -141,17 +146,27 @@ def _separate(shapes, types, positions, angles, spacing, rng) -> np.ndarray:
 def disk_grain(radius: float = 1.0, n_nodes: int = 100, n_vertices: int = 720, **resolution: object) -> Grain:
     """A disk of ``radius`` m as a fine regular polygon, with ``n_nodes`` boundary nodes."""
     t = np.linspace(0.0, 2.0 * np.pi, n_vertices, endpoint=False)
-    return Grain.from_polygon(radius * np.stack([np.cos(t), np.sin(t)], axis=1), n_nodes=n_nodes, **resolution)
+    return Grain.from_polygon(
+        radius * np.stack([np.cos(t), np.sin(t)], axis=1), n_nodes=n_nodes, **resolution
+    )
 
 
-def rectangle_grain(width: float = 2.0, height: float = 2.0, n_nodes: int = 100, **resolution: object) -> Grain:
+def rectangle_grain(
+    width: float = 2.0, height: float = 2.0, n_nodes: int = 100, **resolution: object
+) -> Grain:
     """A ``width`` x ``height`` m rectangle (a square by default), long side on x."""
     w, h = 0.5 * width, 0.5 * height
     return Grain.from_polygon(np.array([[-w, -h], [w, -h], [w, h], [-w, h]]), n_nodes=n_nodes, **resolution)
 
 
-def c_grain(outer: float = 1.5, inner: float = 0.9, opening: float = 1.6, n_arc: int = 120,
-            n_nodes: int = 160, **resolution: object) -> Grain:
+def c_grain(
+    outer: float = 1.5,
+    inner: float = 0.9,
+    opening: float = 1.6,
+    n_arc: int = 120,
+    n_nodes: int = 160,
+    **resolution: object,
+) -> Grain:
     """A non-convex C: an annulus between radii ``inner`` and ``outer`` m with a gap of
     ``opening`` rad, ends closed by straight cuts."""
     a0 = 0.5 * opening
@@ -161,17 +176,39 @@ def c_grain(outer: float = 1.5, inner: float = 0.9, opening: float = 1.6, n_arc:
     return Grain.from_polygon(np.vstack([outer_pts, inner_pts]), n_nodes=n_nodes, **resolution)
 
 
-def drop(grain: Grain, height: float, velocity: tuple[float, float] = (0.0, 0.0), angle: float = 0.0,
-         omega: float = 0.0, params: Material | str | None = None, device: str = "cpu",
-         dtype: str = "float32") -> tuple[Model, State]:
+def drop(
+    grain: Grain,
+    height: float,
+    velocity: tuple[float, float] = (0.0, 0.0),
+    angle: float = 0.0,
+    omega: float = 0.0,
+    params: Material | str | None = None,
+    device: str = "cpu",
+    dtype: str = "float32",
+) -> tuple[Model, State]:
     """One grain with its centroid at ``height`` m above a floor (y = 0), given velocity."""
-    return scene([grain], [0], np.array([[0.0, height]]), np.array([angle]), np.array([velocity]),
-                 np.array([omega]), walls=[HalfPlane((0.0, 0.0), (0.0, 1.0))], params=params, device=device,
-                 dtype=dtype)
+    return scene(
+        [grain],
+        [0],
+        np.array([[0.0, height]]),
+        np.array([angle]),
+        np.array([velocity]),
+        np.array([omega]),
+        walls=[HalfPlane((0.0, 0.0), (0.0, 1.0))],
+        params=params,
+        device=device,
+        dtype=dtype,
+    )
 
 
-def incline(grain: Grain, theta: float, params: Material | str | None = None, device: str = "cpu",
-            dtype: str = "float32", gap: float = 0.0) -> tuple[Model, State]:
+def incline(
+    grain: Grain,
+    theta: float,
+    params: Material | str | None = None,
+    device: str = "cpu",
+    dtype: str = "float32",
+    gap: float = 0.0,
+) -> tuple[Model, State]:
     """One grain resting (``gap`` m above) on a floor tilted by ``theta`` rad, at rest.
 
     The grain is rotated with the slope, so a square lies flat on it. Downhill is -x' along the
@@ -182,5 +219,15 @@ def incline(grain: Grain, theta: float, params: Material | str | None = None, de
     v = grain.placed(np.zeros(2), theta)
     depth = float(-(v @ n).min())
     pos = n * (depth + gap)
-    return scene([grain], [0], pos[None], np.array([theta]), None, None, walls=[wall], params=params,
-                 device=device, dtype=dtype)
+    return scene(
+        [grain],
+        [0],
+        pos[None],
+        np.array([theta]),
+        None,
+        None,
+        walls=[wall],
+        params=params,
+        device=device,
+        dtype=dtype,
+    )

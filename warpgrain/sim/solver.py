@@ -31,12 +31,12 @@ import numpy as np
 import warp as wp
 
 from warpgrain.errors import UserError
-from warpgrain.sim import kernels as K
+from warpgrain.sim import kernels as kn
 from warpgrain.sim.model import Model
 from warpgrain.sim.state import ContactState, State
 
 
-class SimulationUnstable(UserError):
+class SimulationUnstable(UserError):  # noqa: N818 - public name
     """The simulation blew up; no numbers from it should be used.
 
     Attributes: ``step`` (int, steps into the run when detected), ``grain`` (int or None, the
@@ -96,23 +96,25 @@ class RunReport:
 
 
 class _Sequence:
-    """A recorded sequence of kernel launches: a Warp graph where capture works, else launch
-    commands replayed with low overhead."""
+    """A fixed sequence of kernel launches, recorded once as a Warp graph (CPU or CUDA) and
+    replayed; where capture is not available the launches are simply issued again."""
 
     def __init__(self, device: str, record: Callable[[], None], keep: tuple) -> None:
-        self.keep = keep  # arrays the sequence points at must outlive it
+        self.keep = keep  # arrays the graph points at must outlive it
+        self.record = record
         self.graph = None
-        self.cmds: list = []
         try:
             with wp.ScopedCapture(device=device) as cap:
                 record()
             self.graph = cap.graph
-        except Exception as exc:  # report what failed to capture
+        except Exception:  # no capture here: replay() issues the launches (and raises real errors)
             self.graph = None
-            self.error = exc
 
     def replay(self) -> None:
-        wp.capture_launch(self.graph)
+        if self.graph is not None:
+            wp.capture_launch(self.graph)
+        else:
+            self.record()
 
 
 class Solver:
@@ -135,12 +137,12 @@ class Solver:
         self._torque = wp.zeros(n, dtype=F, device=dev)
         self._overlap = wp.zeros(n, dtype=F, device=dev)
         self._overlap_seen = wp.zeros(n, dtype=F, device=dev)
-        self._stats = wp.zeros(K.N_STATS, dtype=wp.float64, device=dev)
-        self._counters = wp.zeros(K.N_COUNTERS, dtype=wp.float64, device=dev)
-        self._pf = wp.zeros((0, 2 * K.NP, K.NPF), dtype=F, device=dev)
-        self._pn = wp.zeros((0, 2 * K.NP, K.NPI), dtype=wp.int32, device=dev)
-        self._wpf = wp.zeros((n, K.NP, K.NPF), dtype=F, device=dev)
-        self._wpn = wp.zeros((n, K.NP, K.NPI), dtype=wp.int32, device=dev)
+        self._stats = wp.zeros(kn.N_STATS, dtype=wp.float64, device=dev)
+        self._counters = wp.zeros(kn.N_COUNTERS, dtype=wp.float64, device=dev)
+        self._pf = wp.zeros((0, 2 * kn.NP, kn.NPF), dtype=F, device=dev)
+        self._pn = wp.zeros((0, 2 * kn.NP, kn.NPI), dtype=wp.int32, device=dev)
+        self._wpf = wp.zeros((n, kn.NP, kn.NPF), dtype=F, device=dev)
+        self._wpn = wp.zeros((n, kn.NP, kn.NPI), dtype=wp.int32, device=dev)
         self._grid: dict[str, wp.array] = {}
         self._grid_cells = 0
         self._seqs: dict = {}
@@ -150,6 +152,9 @@ class Solver:
         self.steps_per_s = float("nan")
         self.node_checks_per_s = float("nan")
         self.last_report: RunReport | None = None
+        k = model.k
+        for kernel in (k.pair_forces, k.wall_forces, k.integrate, k.reset_stats, k.monitor):
+            kernel.module.load(wp.get_device(dev))  # compile now, not inside a graph capture
 
     # ------------------------------------------------------------------ time step
     @staticmethod
@@ -170,13 +175,21 @@ class Solver:
         if self._pf.shape[0] < capacity:
             m = self.model
             cap = int(capacity)
-            self._pf = wp.zeros((cap, 2 * K.NP, K.NPF), dtype=m.k.F, device=m.device)
-            self._pn = wp.zeros((cap, 2 * K.NP, K.NPI), dtype=wp.int32, device=m.device)
+            self._pf = wp.zeros((cap, 2 * kn.NP, kn.NPF), dtype=m.k.F, device=m.device)
+            self._pn = wp.zeros((cap, 2 * kn.NP, kn.NPI), dtype=wp.int32, device=m.device)
             self._seqs.clear()  # recorded launches point at the old arrays
         return self._pf, self._pn
 
-    def _launch_forces(self, s_in: State, cs: ContactState, dt: float, force: wp.array, torque: wp.array,
-                       overlap: wp.array, counters: wp.array) -> None:
+    def _launch_forces(
+        self,
+        s_in: State,
+        cs: ContactState,
+        dt: float,
+        force: wp.array,
+        torque: wp.array,
+        overlap: wp.array,
+        counters: wp.array,
+    ) -> None:
         m = self.model
         k = m.k
         b = cs.active
@@ -186,18 +199,55 @@ class Solver:
         wp.launch(
             k.pair_forces,
             dim=cap,
-            inputs=[m.geometry, m.grains, m.law, s_in.positions, s_in.rotations, s_in.velocities,
-                    s_in.omegas, cs.pair_i[b], cs.pair_j[b], cs.pair_count[b], cs.h_flags[b],
-                    cs.h_xi[b], cs.h_pt[b], pf, pn, F(dt), force, torque, overlap, counters],
+            inputs=[
+                m.geometry,
+                m.grains,
+                m.law,
+                s_in.positions,
+                s_in.rotations,
+                s_in.velocities,
+                s_in.omegas,
+                cs.pair_i[b],
+                cs.pair_j[b],
+                cs.pair_count[b],
+                cs.h_flags[b],
+                cs.h_xi[b],
+                cs.h_pt[b],
+                pf,
+                pn,
+                F(dt),
+                force,
+                torque,
+                overlap,
+                counters,
+            ],
             device=m.device,
         )
         if m.n_walls:
             wp.launch(
                 k.wall_forces,
                 dim=m.n_grains,
-                inputs=[m.geometry, m.grains, m.law, m.wall_point, m.wall_normal, s_in.positions,
-                        s_in.rotations, s_in.velocities, s_in.omegas, cs.w_flags, cs.w_xi, cs.w_pt, self._wpf,
-                        self._wpn, F(dt), force, torque, overlap, counters],
+                inputs=[
+                    m.geometry,
+                    m.grains,
+                    m.law,
+                    m.wall_point,
+                    m.wall_normal,
+                    s_in.positions,
+                    s_in.rotations,
+                    s_in.velocities,
+                    s_in.omegas,
+                    cs.w_flags,
+                    cs.w_xi,
+                    cs.w_pt,
+                    self._wpf,
+                    self._wpn,
+                    F(dt),
+                    force,
+                    torque,
+                    overlap,
+                    counters,
+                ],
                 device=m.device,
             )
 
@@ -209,9 +259,22 @@ class Solver:
         wp.launch(
             k.integrate,
             dim=m.n_grains,
-            inputs=[m.grains, m.gravity, s_in.positions, s_in.angles, s_in.velocities, s_in.omegas,
-                    self._force, self._torque, F(dt), s_out.positions, s_out.angles, s_out.velocities,
-                    s_out.omegas, s_out.rotations],
+            inputs=[
+                m.grains,
+                m.gravity,
+                s_in.positions,
+                s_in.angles,
+                s_in.velocities,
+                s_in.omegas,
+                self._force,
+                self._torque,
+                F(dt),
+                s_out.positions,
+                s_out.angles,
+                s_out.velocities,
+                s_out.omegas,
+                s_out.rotations,
+            ],
             device=m.device,
         )
 
@@ -221,8 +284,17 @@ class Solver:
         wp.launch(
             m.k.monitor,
             dim=m.n_grains,
-            inputs=[m.grains, m.gravity, s.positions, s.velocities, s.omegas, s.contacts.x_ref,
-                    self._overlap, self._overlap_seen, self._stats],
+            inputs=[
+                m.grains,
+                m.gravity,
+                s.positions,
+                s.velocities,
+                s.omegas,
+                s.contacts.x_ref,
+                self._overlap,
+                self._overlap_seen,
+                self._stats,
+            ],
             device=m.device,
         )
 
@@ -271,27 +343,71 @@ class Solver:
         g["cell_count"].zero_()
         g["cell_fill"].zero_()
         origin = V2(float(lo[0]), float(lo[1]))
-        wp.launch(k.grid_assign, dim=n, inputs=[state.positions, origin, F(1.0 / cell), nx, ny, g["cell_of"],
-                                                g["cell_count"]], device=dev)
+        wp.launch(
+            k.grid_assign,
+            dim=n,
+            inputs=[state.positions, origin, F(1.0 / cell), nx, ny, g["cell_of"], g["cell_count"]],
+            device=dev,
+        )
         wp.utils.array_scan(g["cell_count"], g["cell_start"], inclusive=False)
-        wp.launch(k.grid_scatter, dim=n, inputs=[g["cell_of"], g["cell_start"], g["cell_fill"], g["sorted"]],
-                  device=dev)
+        wp.launch(
+            k.grid_scatter,
+            dim=n,
+            inputs=[g["cell_of"], g["cell_start"], g["cell_fill"], g["sorted"]],
+            device=dev,
+        )
         nb = 1 - cs.active
-        common = [state.positions, m.grains.radius, F(skin), g["cell_of"], g["cell_start"], g["cell_count"],
-                  g["sorted"], nx, ny]
+        common = [
+            state.positions,
+            m.grains.radius,
+            F(skin),
+            g["cell_of"],
+            g["cell_start"],
+            g["cell_count"],
+            g["sorted"],
+            nx,
+            ny,
+        ]
         wp.launch(k.pair_count, dim=n, inputs=[*common, cs.counts[nb]], device=dev)
         wp.utils.array_scan(cs.counts[nb], cs.offsets[nb], inclusive=False)
         total = int(cs.offsets[nb].numpy()[-1] + cs.counts[nb].numpy()[-1])
         if total > cs.pair_i[nb].shape[0]:
             self._grow(cs, nb, total)
-        wp.launch(k.pair_fill, dim=n, inputs=[*common, cs.offsets[nb], cs.counts[nb], cs.pair_i[nb].shape[0],
-                                              cs.pair_i[nb], cs.pair_j[nb], cs.pair_count[nb]], device=dev)
+        wp.launch(
+            k.pair_fill,
+            dim=n,
+            inputs=[
+                *common,
+                cs.offsets[nb],
+                cs.counts[nb],
+                cs.pair_i[nb].shape[0],
+                cs.pair_i[nb],
+                cs.pair_j[nb],
+                cs.pair_count[nb],
+            ],
+            device=dev,
+        )
         a = cs.active
         if cs.built:
-            wp.launch(k.remap_history, dim=cs.pair_i[nb].shape[0],
-                      inputs=[cs.pair_i[nb], cs.pair_j[nb], cs.pair_count[nb], cs.offsets[a], cs.counts[a],
-                              cs.pair_j[a], cs.h_flags[a], cs.h_xi[a], cs.h_pt[a], cs.h_flags[nb], cs.h_xi[nb],
-                              cs.h_pt[nb]], device=dev)
+            wp.launch(
+                k.remap_history,
+                dim=cs.pair_i[nb].shape[0],
+                inputs=[
+                    cs.pair_i[nb],
+                    cs.pair_j[nb],
+                    cs.pair_count[nb],
+                    cs.offsets[a],
+                    cs.counts[a],
+                    cs.pair_j[a],
+                    cs.h_flags[a],
+                    cs.h_xi[a],
+                    cs.h_pt[a],
+                    cs.h_flags[nb],
+                    cs.h_xi[nb],
+                    cs.h_pt[nb],
+                ],
+                device=dev,
+            )
         else:
             cs.h_flags[nb].zero_()
             cs.w_flags.zero_()
@@ -309,8 +425,8 @@ class Solver:
         cs.pair_i[b] = wp.zeros(cap, dtype=wp.int32, device=dev)
         cs.pair_j[b] = wp.zeros(cap, dtype=wp.int32, device=dev)
         cs.h_flags[b] = wp.zeros(cap, dtype=wp.int32, device=dev)
-        cs.h_xi[b] = wp.zeros((cap, K.NS), dtype=F, device=dev)
-        cs.h_pt[b] = wp.zeros((cap, K.NS), dtype=V2, device=dev)
+        cs.h_xi[b] = wp.zeros((cap, kn.NS), dtype=F, device=dev)
+        cs.h_pt[b] = wp.zeros((cap, kn.NS), dtype=V2, device=dev)
         cs.capacity = max(cs.pair_i[0].shape[0], cs.pair_i[1].shape[0])
         self._seqs.clear()  # recorded launches point at the old arrays
 
@@ -321,7 +437,7 @@ class Solver:
             return
         st = self._read_stats(state)
         self._check_finite(st, state)
-        if st[K.STAT_DISP] + 2.0 * st[K.STAT_VMAX] * self.dt + 1e-12 > 0.5 * self.skin:
+        if st[kn.STAT_DISP] + 2.0 * st[kn.STAT_VMAX] * self.dt + 1e-12 > 0.5 * self.skin:
             self.build_pairs(state)
 
     # ------------------------------------------------------------------ stepping
@@ -349,6 +465,7 @@ class Solver:
         key = (n_steps, cs.active, cs.pair_i[cs.active].ptr)
         seq = self._seqs.get(key)
         if seq is None:
+
             def record() -> None:
                 a, b = state, twin
                 for _ in range(n_steps):
@@ -357,8 +474,6 @@ class Solver:
                 self._launch_monitor(a)
 
             seq = _Sequence(self.model.device, record, keep=(state, twin, cs))
-            if seq.graph is None:
-                raise RuntimeError(f"Warp graph capture failed on this device: {seq.error}") from seq.error
             self._seqs[key] = seq
         return seq
 
@@ -371,36 +486,47 @@ class Solver:
         return twin
 
     def _check_finite(self, st: np.ndarray, state: State) -> None:
-        if st[K.STAT_NAN] > 0:
+        if st[kn.STAT_NAN] > 0:
             snap = state.numpy()
-            bad = ~(np.all(np.isfinite(snap["positions"]), axis=1) & np.all(np.isfinite(snap["velocities"]), axis=1)
-                    & np.isfinite(snap["omegas"]) & np.isfinite(snap["angles"]))
+            bad = ~(
+                np.all(np.isfinite(snap["positions"]), axis=1)
+                & np.all(np.isfinite(snap["velocities"]), axis=1)
+                & np.isfinite(snap["omegas"])
+                & np.isfinite(snap["angles"])
+            )
             grain = int(np.nonzero(bad)[0][0]) if bad.any() else None
             raise SimulationUnstable(state.steps, grain, "NaN or infinite position or velocity", state.time)
 
     def _check(self, st: np.ndarray, state: State, e0: float, e_scale: float, steps: int) -> None:
         p = self.model.params
         self._check_finite(st, state)
-        if st[K.STAT_OVERLAP] > p.overlap_tol:
+        if st[kn.STAT_OVERLAP] > p.overlap_tol:
             seen = self._overlap_seen.numpy()
             grain = int(np.argmax(seen))
             raise SimulationUnstable(
-                steps, grain,
-                f"overlap {st[K.STAT_OVERLAP]:.3g} of a grain diameter (limit overlap_tol = {p.overlap_tol})",
-                state.time)
+                steps,
+                grain,
+                f"overlap {st[kn.STAT_OVERLAP]:.3g} of a grain diameter (limit overlap_tol {p.overlap_tol})",
+                state.time,
+            )
         r_min = 0.5 * float(self.model.type_d_eq.min())
-        if st[K.STAT_VMAX] * self.dt > 0.25 * r_min:
+        if st[kn.STAT_VMAX] * self.dt > 0.25 * r_min:
             grain = self._fastest(state)
             raise SimulationUnstable(
-                steps, grain,
-                f"a boundary point moves {st[K.STAT_VMAX] * self.dt:.3g} m per step, more than a quarter of "
-                f"the smallest grain radius ({r_min:.3g} m)", state.time)
-        e = st[K.STAT_KE] + st[K.STAT_PE]
+                steps,
+                grain,
+                f"a boundary point moves {st[kn.STAT_VMAX] * self.dt:.3g} m per step, more than a quarter of "
+                f"the smallest grain radius ({r_min:.3g} m)",
+                state.time,
+            )
+        e = st[kn.STAT_KE] + st[kn.STAT_PE]
         if e - e0 > p.energy_tol * e_scale:
             raise SimulationUnstable(
-                steps, self._fastest(state),
+                steps,
+                self._fastest(state),
                 f"energy grew by {(e - e0) / e_scale:.3g} of its scale (limit energy_tol = {p.energy_tol})",
-                state.time)
+                state.time,
+            )
 
     def _fastest(self, state: State) -> int:
         snap = state.numpy()
@@ -446,9 +572,9 @@ class Solver:
         self._counters.zero_()
         st = self._read_stats(state)
         self._check_finite(st, state)
-        e0 = st[K.STAT_KE] + st[K.STAT_PE]
+        e0 = st[kn.STAT_KE] + st[kn.STAT_PE]
         d_mean = float(np.mean(m.type_d_eq[m.type_of_grain]))
-        e_scale = max(st[K.STAT_KE], float(m.masses.sum()) * p.gravity * d_mean, 1e-300)
+        e_scale = max(st[kn.STAT_KE], float(m.masses.sum()) * p.gravity * d_mean, 1e-300)
 
         done = 0
         rest_acc = -1  # steps since the first of the consecutive checks below rest_speed
@@ -464,23 +590,30 @@ class Solver:
 
             def margin(n: int, st: np.ndarray = st) -> float:
                 # 2 v t: speed may double in collisions; g t^2: twice a free fall from rest
-                return (2.0 * st[K.STAT_VMAX] + g_dt * n) * n * self.dt
+                return (2.0 * st[kn.STAT_VMAX] + g_dt * n) * n * self.dt
 
             n_steps = 1 << int(math.floor(math.log2(want)))
-            if st[K.STAT_DISP] + margin(min(n_steps, 2)) > half_skin:
+            if st[kn.STAT_DISP] + margin(min(n_steps, 2)) > half_skin:
                 self.build_pairs(state)
-                st[K.STAT_DISP] = 0.0
-            while n_steps > 1 and st[K.STAT_DISP] + margin(n_steps) > half_skin:
+                st[kn.STAT_DISP] = 0.0
+            while n_steps > 1 and st[kn.STAT_DISP] + margin(n_steps) > half_skin:
                 n_steps //= 2
             if n_steps == 1 and margin(1) > half_skin:
-                raise SimulationUnstable(state.steps, self._fastest(state),
-                                         f"grains move more than a quarter of the neighbour skin ({self.skin:.3g} m) "
-                                         "per step", state.time)
+                raise SimulationUnstable(
+                    state.steps,
+                    self._fastest(state),
+                    f"grains move more than a quarter of the neighbour skin ({self.skin:.3g} m) per step",
+                    state.time,
+                )
             if n_steps == 1:
                 self._launch_step(state, twin, self.dt)
-                for a, b in ((state.positions, twin.positions), (state.angles, twin.angles),
-                             (state.velocities, twin.velocities), (state.omegas, twin.omegas),
-                             (state.rotations, twin.rotations)):
+                for a, b in (
+                    (state.positions, twin.positions),
+                    (state.angles, twin.angles),
+                    (state.velocities, twin.velocities),
+                    (state.omegas, twin.omegas),
+                    (state.rotations, twin.rotations),
+                ):
                     wp.copy(a, b)
                 st = self._read_stats(state)
             else:
@@ -491,7 +624,7 @@ class Solver:
             state.time += n_steps * self.dt
             self._check(st, state, e0, e_scale, done)
             if until_rest:
-                if st[K.STAT_VMAX] < p.rest_speed:
+                if st[kn.STAT_VMAX] < p.rest_speed:
                     rest_acc = 0 if rest_acc < 0 else rest_acc + n_steps
                     if rest_acc >= self.rest_steps:
                         at_rest = True
@@ -515,14 +648,14 @@ class Solver:
             stop_reason=stop,
             dt=self.dt,
             steps_per_s=done / wall if wall > 0 else float("nan"),
-            node_checks=float(cnt[K.COUNT_TESTS]),
-            node_checks_per_s=float(cnt[K.COUNT_TESTS]) / wall if wall > 0 else float("nan"),
-            ls_samples=float(cnt[K.COUNT_SAMPLES]),
+            node_checks=float(cnt[kn.COUNT_TESTS]),
+            node_checks_per_s=float(cnt[kn.COUNT_TESTS]) / wall if wall > 0 else float("nan"),
+            ls_samples=float(cnt[kn.COUNT_SAMPLES]),
             contacts=int(np.count_nonzero(flags)),
-            contact_patches=float(cnt[K.COUNT_CONTACTS]),
+            contact_patches=float(cnt[kn.COUNT_CONTACTS]),
             pair_rebuilds=cs.builds - builds0,
-            max_speed=float(st[K.STAT_VMAX]),
-            kinetic_energy=float(st[K.STAT_KE]),
+            max_speed=float(st[kn.STAT_VMAX]),
+            kinetic_energy=float(st[kn.STAT_KE]),
         )
         self.steps_per_s = report.steps_per_s
         self.node_checks_per_s = report.node_checks_per_s
@@ -534,8 +667,15 @@ class Solver:
         """Contacts of ``state`` as they are now, on scratch buffers (no effect on the run):
         the scratch ContactState and the float64 work counters of one force evaluation."""
         m = self.model
-        scratch = State(m, state.positions, state.angles, state.velocities, state.omegas,
-                        ContactState(m, capacity=state.contacts.capacity), state.rotations)
+        scratch = State(
+            m,
+            state.positions,
+            state.angles,
+            state.velocities,
+            state.omegas,
+            ContactState(m, capacity=state.contacts.capacity),
+            state.rotations,
+        )
         self.build_pairs(scratch, skin=0.0)
         cs = scratch.contacts
         dev, F, V2 = m.device, m.k.F, m.k.V2
@@ -543,7 +683,7 @@ class Solver:
         force = wp.zeros(n, dtype=V2, device=dev)
         torque = wp.zeros(n, dtype=F, device=dev)
         overlap = wp.zeros(n, dtype=F, device=dev)
-        counters = wp.zeros(K.N_COUNTERS, dtype=wp.float64, device=dev)
+        counters = wp.zeros(kn.N_COUNTERS, dtype=wp.float64, device=dev)
         self._launch_forces(scratch, cs, 0.0, force, torque, overlap, counters)
         return cs, counters.numpy().copy()
 
@@ -567,5 +707,5 @@ class Solver:
         ke = 0.5 * float(np.sum(m.masses * v2 + m.inertias * snap["omegas"] ** 2))
         pe = float(np.sum(m.masses * m.params.gravity * snap["positions"][:, 1]))
         _, counters = self._detect(state)
-        el = float(counters[K.COUNT_ELASTIC])
+        el = float(counters[kn.COUNT_ELASTIC])
         return {"kinetic": ke, "potential": pe, "elastic": el, "total": ke + pe + el}

@@ -11,7 +11,7 @@ import numpy as np
 import warp as wp
 
 from warpgrain.errors import UserError
-from warpgrain.sim import kernels as K
+from warpgrain.sim import kernels as kn
 
 
 class ContactState:
@@ -50,12 +50,12 @@ class ContactState:
         self.offsets = [wp.zeros(n, dtype=wp.int32, device=dev) for _ in range(2)]
         self.counts = [wp.zeros(n, dtype=wp.int32, device=dev) for _ in range(2)]
         self.h_flags = [wp.zeros(self.capacity, dtype=wp.int32, device=dev) for _ in range(2)]
-        self.h_xi = [wp.zeros((self.capacity, K.NS), dtype=F, device=dev) for _ in range(2)]
-        self.h_pt = [wp.zeros((self.capacity, K.NS), dtype=V2, device=dev) for _ in range(2)]
+        self.h_xi = [wp.zeros((self.capacity, kn.NS), dtype=F, device=dev) for _ in range(2)]
+        self.h_pt = [wp.zeros((self.capacity, kn.NS), dtype=V2, device=dev) for _ in range(2)]
         nw = max(model.n_walls, 1)
         self.w_flags = wp.zeros(n * nw, dtype=wp.int32, device=dev)
-        self.w_xi = wp.zeros((n * nw, K.NS), dtype=F, device=dev)
-        self.w_pt = wp.zeros((n * nw, K.NS), dtype=V2, device=dev)
+        self.w_xi = wp.zeros((n * nw, kn.NS), dtype=F, device=dev)
+        self.w_pt = wp.zeros((n * nw, kn.NS), dtype=V2, device=dev)
         self.x_ref = wp.zeros(n, dtype=V2, device=dev)
 
     @staticmethod
@@ -94,9 +94,16 @@ class State:
     - ``time``: float, s, simulated time; ``steps``: int, steps taken (host-side bookkeeping).
     """
 
-    def __init__(self, model, positions: wp.array, angles: wp.array, velocities: wp.array,
-                 omegas: wp.array, contacts: ContactState | None = None,
-                 rotations: wp.array | None = None) -> None:
+    def __init__(
+        self,
+        model,
+        positions: wp.array,
+        angles: wp.array,
+        velocities: wp.array,
+        omegas: wp.array,
+        contacts: ContactState | None = None,
+        rotations: wp.array | None = None,
+    ) -> None:
         self.model = model
         self.positions = positions
         self.angles = angles
@@ -154,12 +161,21 @@ class State:
     def sync_rotations(self) -> None:
         """Recompute ``rotations`` from ``angles``."""
         m = self.model
-        wp.launch(m.k.rotations, dim=self.angles.shape[0], inputs=[self.angles, self.rotations], device=m.device)
+        wp.launch(
+            m.k.rotations, dim=self.angles.shape[0], inputs=[self.angles, self.rotations], device=m.device
+        )
 
     def copy(self) -> State:
         """Deep copy, including the contact history."""
-        s = State(self.model, wp.clone(self.positions), wp.clone(self.angles), wp.clone(self.velocities),
-                  wp.clone(self.omegas), self.contacts.copy(), wp.clone(self.rotations))
+        s = State(
+            self.model,
+            wp.clone(self.positions),
+            wp.clone(self.angles),
+            wp.clone(self.velocities),
+            wp.clone(self.omegas),
+            self.contacts.copy(),
+            wp.clone(self.rotations),
+        )
         s.time = self.time
         s.steps = self.steps
         return s
