@@ -21,9 +21,11 @@ from warpgrain.errors import UserError
 from warpgrain.sweep.rca import (
     RCASweep,
     aggregate,
+    library_holes,
     plan_tasks,
     run_rca_sweep,
     shape_id,
+    sweep_holes,
     sweeps_in,
     task_metadata,
 )
@@ -113,6 +115,8 @@ def test_plan_tasks_points_holes_order_and_keys(library: Path) -> None:
     assert {t.key.shape_id for t in only_c1} == {"R0.20-C1.00-A0.20", "R0.70-C1.00-A0.70"}
     min2, holes2 = plan_tasks(records, RCASweep(library="x", repeats=1, min_realisations=2))
     assert "R0.70-C0.90-A0.40" not in {t.key.shape_id for t in min2} and (0.7, 0.9, 0.4) in holes2
+    assert library_holes(records) == [(0.5, 0.8, 0.5)]
+    assert library_holes(records, min_realisations=2) == [(0.5, 0.8, 0.5), (0.7, 0.9, 0.4)]
 
 
 def test_spec_rejects_bad_values() -> None:
@@ -139,6 +143,7 @@ def test_sweep_resumes_and_averages(library: Path, tmp_path: Path) -> None:
     with ResultStore(store, kind="rca", readonly=True) as st:
         rows = list(st.rows())
         assert json.loads(st.meta[f"sweep:{spec.sweep_hash()}"])["repeats"] == 3
+        assert sweep_holes(st, spec.sweep_hash()) == [(0.5, 0.8, 0.5)]
     assert len(rows) == 12 and sweeps_in(rows) == {spec.sweep_hash(): 12}
     points = aggregate(rows)
     assert [(p["C"], p["A"], p["R"]) for p in points] == [(1.0, 0.2, 0.2), (1.0, 0.7, 0.7), (0.9, 0.4, 0.7),
@@ -206,7 +211,9 @@ def test_cli_plot_export_status_and_errors(library: Path, tmp_path: Path, cli) -
     png = tmp_path / "fig5.png"
     res = _cli("plot", "rca", str(store), "--out", str(png))
     assert res.returncode == 0, res.stderr
-    assert json.loads(res.stdout) == {"out": str(png), "grid_points": 4}
+    assert json.loads(res.stdout) == {"out": str(png), "grid_points": 4, "holes": 1}
+    res = _cli("plot", "rca", str(store), "--out", str(png), "--library", str(library))
+    assert res.returncode == 0 and json.loads(res.stdout)["holes"] == 1
     with Image.open(png) as im:
         assert im.format == "PNG" and im.size[0] > 1.5 * im.size[1]  # 4 columns x 2 rows
     avg = tmp_path / "avg.csv"

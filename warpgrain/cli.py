@@ -656,19 +656,28 @@ def plot_rca(
     out: Path = typer.Option(..., "--out", help="Output PNG."),
     sweep: str | None = typer.Option(None, "--sweep", help="Sweep hash (if the store holds several)."),
     annotate: bool = typer.Option(True, "--annotate/--no-annotate", help="Write each cell's value."),
+    library: Path | None = typer.Option(
+        None, "--library", help="Mark the holes of this library (default: those the sweep recorded)."
+    ),
 ) -> None:
     """The paper's Fig. 5: phi (top) and Z (bottom) over (R, A), columns C = 1.0 .. 0.7."""
     from warpgrain.plots import plot_rca_maps
-    from warpgrain.sweep.rca import aggregate
+    from warpgrain.sweep.rca import aggregate, library_holes, sweep_holes
     from warpgrain.sweep.store import ResultStore
 
     require_file(store, "results store")
     with ResultStore(store, kind="rca", readonly=True) as st:
         points = aggregate(st.rows(), sweep=sweep)
-    if not points:
-        raise UserError(f"{store} holds no rca results yet; run `warpgrain sweep rca` first")
-    path = plot_rca_maps(points, out, annotate=annotate)
-    print_json({"out": str(path), "grid_points": len(points)})
+        if not points:
+            raise UserError(f"{store} holds no rca results yet; run `warpgrain sweep rca` first")
+        holes = sweep_holes(st, points[0]["sweep"])
+    if library is not None:
+        from warpgrain.clone.library import load_library
+
+        require_file(library, "shape library")
+        holes = library_holes(load_library(library, include_failed=True))
+    path = plot_rca_maps(points, out, annotate=annotate, holes=holes)
+    print_json({"out": str(path), "grid_points": len(points), "holes": len(holes)})
 
 
 # =============================================================================== plots

@@ -275,14 +275,16 @@ def plot_rca_maps(
     A_values: Sequence[float] = (0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0),
     title: str | None = None,
     annotate: bool = True,
+    holes: Iterable[Sequence[float]] = (),
 ) -> Path:
     """The paper's Fig. 5a: mean phi (top row) and Z (bottom row) over (R, A), one column per C.
 
     ``points``: one dict per grid point with keys ``R``, ``C``, ``A`` (targets) and ``phi``,
     ``Z`` (repeat means), e.g. `warpgrain.sweep.rca.aggregate`; optional ``repeats``. Each cell is
-    one grid point (R across, A up), blank (white) where there is no result: the GA found no
-    grain, or the sweep did not reach it. Colour scales are shared along a row so columns compare;
-    ``annotate`` writes each cell's value. Returns the PNG path (written atomically).
+    one grid point (R across, A up), blank (white) where there is no result. ``holes``: (R, C, A)
+    targets where the GA found no grain, drawn as grey crosses so they differ from points the
+    sweep did not cover. Colour scales are shared along a row so columns compare; ``annotate``
+    writes each cell's value. Returns the PNG path (written atomically).
     """
     import matplotlib.pyplot as plt
     import numpy as np
@@ -303,6 +305,11 @@ def plot_rca_maps(
             repeats.add(int(p["repeats"]))
         for q in maps:
             maps[q][k, j, i] = float(p[q])
+    hole_cells = []
+    for h in holes:
+        k, j, i = index(h[1], C_values), index(h[2], A_values), index(h[0], R_values)
+        if None not in (k, j, i):
+            hole_cells.append((k, float(h[0]), float(h[2])))
     labels = {"phi": r"packing fraction $\phi$", "Z": "coordination number Z"}
     dr = (R_values[-1] - R_values[0]) / max(len(R_values) - 1, 1)
     da = (A_values[-1] - A_values[0]) / max(len(A_values) - 1, 1)
@@ -330,6 +337,9 @@ def plot_rca_maps(
                             light = (v - vmin) / (vmax - vmin) < 0.55
                             ax.text(r, a, f"{v:.3f}" if q == "phi" else f"{v:.2f}", ha="center",
                                     va="center", fontsize=5.5, color="white" if light else "black")
+            for hk, hr, ha in hole_cells:
+                if hk == k:
+                    ax.plot(hr, ha, marker="x", color="0.55", ms=7, mew=1.2, ls="none")
             ax.set_xticks(R_values, [f"{r:.1f}" for r in R_values], fontsize=7)
             ax.set_yticks(A_values, [f"{a:.1f}" for a in A_values], fontsize=7)
             ax.set_xlabel("roundness R", fontsize=8)
@@ -338,8 +348,9 @@ def plot_rca_maps(
             ax.set_title(f"{'phi' if q == 'phi' else 'Z'}, C = {c:.1f}", fontsize=9)
         fig.colorbar(im, ax=list(axes[row]), shrink=0.9, label=labels[q])
     reps = ", ".join(str(r) for r in sorted(repeats)) if repeats else "?"
+    blank = "grey x = GA found no grain, blank = not simulated" if hole_cells else "blank = no result"
     fig.suptitle(title or f"mean phi and Z over (R, A) per convexity C: {n_points} grid points, "
-                 f"{reps} repeat(s) each; blank = no grain / no result")
+                 f"{reps} repeat(s) each; {blank}")
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f"{out.stem}.tmp{out.suffix}")

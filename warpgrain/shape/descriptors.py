@@ -134,25 +134,27 @@ def _spline_system(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarr
     return delta, h, m
 
 
-def _spline_eval(
-    points: np.ndarray, delta: np.ndarray, h: np.ndarray, m: np.ndarray, seg: np.ndarray, u: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Position (B, Q, 2) and first derivative (B, Q, 2) of the spline at local parameter ``u`` (B, Q)
-    on segment ``seg`` (B, Q) int."""
-    K = points.shape[1]
-    take = np.take_along_axis
-    seg1 = (seg + 1) % K
-    y0 = take(points, seg[..., None], axis=1)
-    m0 = take(m, seg[..., None], axis=1)
-    m1 = take(m, seg1[..., None], axis=1)
-    hi = take(h, seg, axis=1)[..., None]
-    di = take(delta, seg[..., None], axis=1)
-    uu = u[..., None]
-    slope = di / hi - hi * (2.0 * m0 + m1) / 6.0
-    cubic = (m1 - m0) / (6.0 * hi)
-    pos = y0 + uu * (slope + uu * (0.5 * m0 + uu * cubic))
-    d1 = slope + uu * (m0 + 3.0 * uu * cubic)
-    return pos, d1
+def _spline_coefficients(points: np.ndarray, delta: np.ndarray, h: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """Per-segment polynomial coefficients (B * K, 4, 2): segment i of curve b is
+    c0 + c1 u + c2 u^2 + c3 u^3 for u in [0, h_i], flattened row-major over (b, i)."""
+    m1 = np.roll(m, -1, axis=1)
+    hh = h[..., None]
+    slope = delta / hh - hh * (2.0 * m + m1) / 6.0
+    coef = np.stack([points, slope, 0.5 * m, (m1 - m) / (6.0 * hh)], axis=2)  # (B, K, 4, 2)
+    return coef.reshape(-1, 4, 2)
+
+
+def _spline_eval(coef: np.ndarray, K: int, seg: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Position and first derivative (B, ..., 2) at local parameter ``u`` (B, ...) on segment
+    ``seg`` (B, ...) int of the splines whose `_spline_coefficients` are ``coef`` (K knots each)."""
+    B = seg.shape[0]
+    base = (np.arange(B) * K).reshape((B,) + (1,) * (seg.ndim - 1))
+    c = coef[(seg + base).ravel()]  # one gather: (Q, 4, 2)
+    uu = u.reshape(-1, 1)
+    c0, c1, c2, c3 = c[:, 0], c[:, 1], c[:, 2], c[:, 3]
+    pos = c0 + uu * (c1 + uu * (c2 + uu * c3))
+    d1 = c1 + uu * (2.0 * c2 + 3.0 * uu * c3)
+    return pos.reshape(seg.shape + (2,)), d1.reshape(seg.shape + (2,))
 
 
 def batch_spline(control_points: np.ndarray, n: int = N_POINTS) -> np.ndarray:
@@ -178,7 +180,7 @@ def batch_spline(control_points: np.ndarray, n: int = N_POINTS) -> np.ndarray:
     flat = np.searchsorted((t + shift).ravel(), (s + shift).ravel(), side="right") - 1
     seg = np.clip(flat.reshape(B, -1) - np.arange(B)[:, None] * K, 0, K - 1)
     u = s - np.take_along_axis(t, seg, axis=1)
-    pos, _ = _spline_eval(cp, delta, h, m, seg, u)
+    pos, _ = _spline_eval(_spline_coefficients(cp, delta, h, m), K, seg, u)
     return pos
 
 
@@ -311,6 +313,7 @@ class _Spline:
     def __init__(self, points: np.ndarray) -> None:
         self.p = points
         self.delta, self.h, self.m = _spline_system(points)
+        self.coef = _spline_coefficients(points, self.delta, self.h, self.m)
 
     def knot_derivatives(self) -> tuple[np.ndarray, np.ndarray]:
         """First and second derivatives (B, M, 2) of the spline at its knots (the points)."""
@@ -327,8 +330,8 @@ class _Spline:
         k = np.floor(s2)
         f = s2 - k
         k = k.astype(np.int64) % M
-        u = f * np.take_along_axis(self.h, k, axis=1)
-        pos, d1 = _spline_eval(self.p, self.delta, self.h, self.m, k, u)
+        u = f * self.h.ravel()[(k + (np.arange(B) * M)[:, None]).ravel()].reshape(k.shape)
+        pos, d1 = _spline_eval(self.coef, M, k, u)
         d1 = d1 / np.linalg.norm(d1, axis=-1, keepdims=True)
         nrm = orient[:, None, None] * np.stack([-d1[..., 1], d1[..., 0]], axis=-1)
         return pos.reshape(shape + (2,)), nrm.reshape(shape + (2,))
@@ -427,18 +430,22 @@ def _inscribed(spline: _Spline, orient: np.ndarray, normals: np.ndarray) -> tupl
         kx = ka0 + (ka1 - ka0) * t
         est = np.where((t >= 0.0) & (t <= 1.0) & (kx > 0.0), 1.0 / kx, 0.0)
     r1 = np.roll(r_i, -1, axis=1)
-    score = np.maximum(np.maximum(r_i, r1), est)
-    at = np.where(est >= np.maximum(r_i, r1), t, np.where(r_i >= r1, 0.0, 1.0))  # place in the gap
+    sampled = np.maximum(r_i, r1)
+    score = np.maximum(sampled, est)
+    at = np.where(est >= sampled, t, np.where(r_i >= r1, 0.0, 1.0))  # place in the gap
+    # Four candidate gaps from distinct places: alternately the best by sampled radius (it is
+    # never an overestimate, e.g. on a plateau along parallel sides) and by the crossing estimate.
     idx = np.arange(nI)[None, :]
     picks = []
     taken = np.zeros((B, nI), dtype=bool)
-    for _ in range(4):  # four best gaps from distinct places
-        k = np.argmax(np.where(taken, -1.0, score), axis=1)
+    for sc in (sampled, score, sampled, score):
+        k = np.argmax(np.where(taken, -1.0, sc), axis=1)
         picks.append(k)
         d = np.abs(idx - k[:, None])
         taken |= np.minimum(d, nI - d) <= 2
     cand = np.stack(picks, axis=1)  # (B, 4) gaps
-    s = (I[cand] + si * np.take_along_axis(at, cand, axis=1)).astype(np.float64)
+    pos = np.where(np.arange(4) % 2 == 1, np.take_along_axis(at, cand, axis=1), 0.5)
+    s = (I[cand] + si * pos).astype(np.float64)
     rows3 = np.arange(B)[:, None, None]
     # Fine 1: tangent points every 2 samples over +-si, against every sj-th point (all of the
     # boundary, so no constraining place is missed; the coarse spacing overestimates by its sagitta).
@@ -600,7 +607,7 @@ def _spline_departure(knots: np.ndarray) -> np.ndarray:
     p = knots[None]
     delta, h, m = _spline_system(p)
     seg = np.arange(knots.shape[0])[None]
-    mid, _ = _spline_eval(p, delta, h, m, seg, 0.5 * h)
+    mid, _ = _spline_eval(_spline_coefficients(p, delta, h, m), knots.shape[0], seg, 0.5 * h)
     chord_mid = p + 0.5 * delta
     return np.hypot(*(mid - chord_mid)[0].T)
 
@@ -651,7 +658,7 @@ def _boundary_samples(vertices: np.ndarray, n: int) -> tuple[np.ndarray, np.ndar
     s = np.arange(int(n)) * (h[0].sum() / int(n))
     seg = np.clip(np.searchsorted(t, s, side="right") - 1, 0, K - 1)
     u = s - t[seg]
-    pos, d1 = _spline_eval(p, delta, h, m, seg[None], u[None])
+    pos, d1 = _spline_eval(_spline_coefficients(p, delta, h, m), K, seg[None], u[None])
     m0, m1 = m[0, seg], m[0, (seg + 1) % K]
     d2 = m0 + (m1 - m0) * (u / h[0, seg])[:, None]
     d1 = d1[0]

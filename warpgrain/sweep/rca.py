@@ -22,6 +22,7 @@ Rows of one sweep share ``record["sweep"]``, the hash of the configuration witho
 from __future__ import annotations
 
 import hashlib
+import json
 import math
 from collections import defaultdict
 from collections.abc import Callable, Iterable, Sequence
@@ -39,6 +40,8 @@ __all__ = [
     "RECORD_SCHEMA",
     "RCASweep",
     "aggregate",
+    "sweep_holes",
+    "library_holes",
     "plan_tasks",
     "rca_task",
     "run_rca_sweep",
@@ -332,6 +335,9 @@ def run_rca_sweep(
         }
     with ResultStore(store_path, kind="rca") as store:
         store.set_meta(f"sweep:{sweep}", canonical_json(asdict(spec)))
+        # Holes seen by any run of this sweep (runs may select different points): for the maps.
+        known = {tuple(h) for h in json.loads(store.meta.get(f"holes:{sweep}", "[]"))}
+        store.set_meta(f"holes:{sweep}", canonical_json(sorted(known | set(holes))))
         with make_executor(backend, n_workers=n_workers, scheduler=scheduler) as ex:
             summary = run_tasks(task_fn, tasks, store, ex, progress=progress, desc="rca sweep")
             workers = ex.n_workers
@@ -370,10 +376,11 @@ def aggregate(rows: Iterable[tuple[ResultKey, dict]], sweep: str | None = None) 
             sweeps needs a choice: `UserError` listing them).
 
     Returns:
-        One dict per grid point, sorted by (C descending, A, R): ``R``, ``C``, ``A`` (targets),
+        One dict per grid point, sorted by (C descending, A, R): ``sweep`` (the hash),
+        ``shape_id``, ``R``, ``C``, ``A`` (targets),
         ``phi``, ``Z`` (means over repeats), ``phi_std``, ``Z_std`` (sample std, 0 for one
         repeat), ``repeats``, ``at_rest`` (fraction of repeats that came to rest), ``n_shapes``,
-        ``n_in_rve`` (mean), ``shape_id``.
+        ``n_in_rve`` (mean).
     """
     rows = list(rows)
     counts = sweeps_in(rows)
@@ -398,6 +405,7 @@ def aggregate(rows: Iterable[tuple[ResultKey, dict]], sweep: str | None = None) 
         Z = np.array([r["Z"] for r in recs], dtype=np.float64)
         out.append(
             {
+                "sweep": sweep,
                 "shape_id": sid,
                 "R": float(recs[0]["R_target"]),
                 "C": float(recs[0]["C_target"]),
@@ -414,6 +422,23 @@ def aggregate(rows: Iterable[tuple[ResultKey, dict]], sweep: str | None = None) 
         )
     out.sort(key=lambda p: (-p["C"], p["A"], p["R"]))
     return out
+
+
+def sweep_holes(store: ResultStore, sweep: str) -> list[tuple[float, float, float]]:
+    """(R, C, A) targets the runs of ``sweep`` found without enough GA grains (store metadata)."""
+    return [tuple(h) for h in json.loads(store.meta.get(f"holes:{sweep}", "[]"))]
+
+
+def library_holes(records: Iterable[Any], min_realisations: int = 1) -> list[tuple[float, float, float]]:
+    """(R, C, A) targets of library points with fewer than ``min_realisations`` converged grains.
+
+    ``records``: ``load_library(path, include_failed=True)`` (failed rows are what show holes).
+    """
+    n_ok: dict[tuple[float, float, float], int] = defaultdict(int)
+    for r in records:
+        target = tuple(float(t) for t in r.target)
+        n_ok[target] += int(r.status == "converged" and r.control_points is not None)
+    return sorted(t for t, k in n_ok.items() if k < min_realisations)
 
 
 def _mean(x: np.ndarray) -> float:
