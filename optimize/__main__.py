@@ -22,8 +22,9 @@ from typing import Any, NoReturn
 from warpgrain.errors import UserError
 
 DEFAULT_N = 150
-"""Grains per pluviation of the default run (the paper: 1800); sized so the default run takes
-about 10 minutes on a 2-core laptop CPU (scratch/notes_optimize.md has the measurement)."""
+"""Grains per pluviation of the default run (the paper: 1800). Measured on a 2-core CPU box: one
+default pour costs 16-33 CPU s (most run into the 30 s cap of `DEFAULT_T_MAX`), so 30 evaluations
+on 2 workers take about 8-9 minutes plus start-up."""
 DEFAULT_PRESET = "fast"
 """Simulation preset of the default run (the paper's parameters: ``paper``)."""
 DEFAULT_BUDGET = 30

@@ -433,18 +433,19 @@ def _inscribed(spline: _Spline, orient: np.ndarray, normals: np.ndarray) -> tupl
     sampled = np.maximum(r_i, r1)
     score = np.maximum(sampled, est)
     at = np.where(est >= sampled, t, np.where(r_i >= r1, 0.0, 1.0))  # place in the gap
-    # Four candidate gaps from distinct places: alternately the best by sampled radius (it is
-    # never an overestimate, e.g. on a plateau along parallel sides) and by the crossing estimate.
+    # Four candidate gaps from distinct places: the three best by the crossing estimate, and the
+    # best by sampled radius (never an overestimate; it matters on a plateau along parallel sides,
+    # where crossing estimates near the ends overshoot).
     idx = np.arange(nI)[None, :]
     picks = []
     taken = np.zeros((B, nI), dtype=bool)
-    for sc in (sampled, score, sampled, score):
+    for sc in (score, score, score, sampled):
         k = np.argmax(np.where(taken, -1.0, sc), axis=1)
         picks.append(k)
         d = np.abs(idx - k[:, None])
         taken |= np.minimum(d, nI - d) <= 2
     cand = np.stack(picks, axis=1)  # (B, 4) gaps
-    pos = np.where(np.arange(4) % 2 == 1, np.take_along_axis(at, cand, axis=1), 0.5)
+    pos = np.where(np.arange(4) < 3, np.take_along_axis(at, cand, axis=1), 0.5)
     s = (I[cand] + si * pos).astype(np.float64)
     rows3 = np.arange(B)[:, None, None]
     # Fine 1: tangent points every 2 samples over +-si, against every sj-th point (all of the

@@ -376,11 +376,11 @@ def aggregate(rows: Iterable[tuple[ResultKey, dict]], sweep: str | None = None) 
             sweeps needs a choice: `UserError` listing them).
 
     Returns:
-        One dict per grid point, sorted by (C descending, A, R): ``sweep`` (the hash),
-        ``shape_id``, ``R``, ``C``, ``A`` (targets),
+        One dict per grid point, sorted by (C descending, A, R): ``shape_id``, ``R``, ``C``,
+        ``A`` (targets),
         ``phi``, ``Z`` (means over repeats), ``phi_std``, ``Z_std`` (sample std, 0 for one
         repeat), ``repeats``, ``at_rest`` (fraction of repeats that came to rest), ``n_shapes``,
-        ``n_in_rve`` (mean).
+        ``n_in_rve`` (mean), ``sweep`` (the hash).
     """
     rows = list(rows)
     counts = sweeps_in(rows)
@@ -405,7 +405,6 @@ def aggregate(rows: Iterable[tuple[ResultKey, dict]], sweep: str | None = None) 
         Z = np.array([r["Z"] for r in recs], dtype=np.float64)
         out.append(
             {
-                "sweep": sweep,
                 "shape_id": sid,
                 "R": float(recs[0]["R_target"]),
                 "C": float(recs[0]["C_target"]),
@@ -418,6 +417,7 @@ def aggregate(rows: Iterable[tuple[ResultKey, dict]], sweep: str | None = None) 
                 "at_rest": float(np.mean([bool(r.get("at_rest", True)) for r in recs])),
                 "n_shapes": int(recs[0].get("n_shapes", 0)),
                 "n_in_rve": _mean(np.array([r.get("n_in_rve", np.nan) for r in recs], dtype=np.float64)),
+                "sweep": sweep,
             }
         )
     out.sort(key=lambda p: (-p["C"], p["A"], p["R"]))
