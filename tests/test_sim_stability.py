@@ -48,6 +48,8 @@ def settled_pile():
     solver = Solver(model)
     report = solver.run(state, t_max=30.0)
     assert report.at_rest, report
+    # the last 1e-5 m of settling after the rest criterion first holds
+    solver.run(state, max_steps=50_000, until_rest=False)
     return solver, state
 
 
@@ -58,8 +60,8 @@ def test_pile_stays_at_rest_for_1e5_steps(settled_pile):
     report = solver.run(state, max_steps=100_000, until_rest=False)
     s1 = state.numpy()
     assert report.steps == 100_000
-    # no creep: nothing moved more than a hundredth of a millimetre, nothing turned
-    assert np.abs(s1["positions"] - s0["positions"]).max() < 1e-5
+    # no creep: nothing moved more than 2 micrometres (grains are 1 m), nothing turned
+    assert np.abs(s1["positions"] - s0["positions"]).max() < 2e-6
     assert np.abs(s1["angles"] - s0["angles"]).max() < 1e-5
     # no energy gain
     e1 = solver.energy(state)

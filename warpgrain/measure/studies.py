@@ -280,11 +280,13 @@ def ellipse_outputs(out: str | os.PathLike) -> dict[str, Any]:
         "n_in_rve",
         "n_open",
         "at_rest",
+        "p99_speed",
+        "max_speed",
         "steps",
         "sim_time_s",
         "wall_s",
     ]
-    _write_csv_atomic(out / "ellipses_runs.csv", keys, [[r[k] for k in keys] for r in runs])
+    _write_csv_atomic(out / "ellipses_runs.csv", keys, [[r.get(k, "") for k in keys] for r in runs])
     table = []
     for a in sorted({r["A"] for r in runs}, reverse=True):
         sel = [r for r in runs if r["A"] == a]
@@ -300,6 +302,7 @@ def ellipse_outputs(out: str | os.PathLike) -> dict[str, Any]:
                 "Z_std": float(z.std(ddof=1)) if len(sel) > 1 else 0.0,
                 "n_runs": len(sel),
                 "all_at_rest": all(r["at_rest"] for r in sel),
+                "p99_speed_max": float(max(r.get("p99_speed", float("nan")) for r in sel)),
             }
         )
     cols = list(table[0])

@@ -135,13 +135,14 @@ def _spline_system(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarr
 
 
 def _spline_coefficients(points: np.ndarray, delta: np.ndarray, h: np.ndarray, m: np.ndarray) -> np.ndarray:
-    """Per-segment polynomial coefficients (B * K, 4, 2): segment i of curve b is
-    c0 + c1 u + c2 u^2 + c3 u^3 for u in [0, h_i], flattened row-major over (b, i)."""
+    """Per-segment polynomial coefficients (4, 2, B * K): segment i of curve b is
+    c0 + c1 u + c2 u^2 + c3 u^3 for u in [0, h_i], flattened row-major over (b, i). Coordinates
+    lead and segments trail, so that evaluation runs numpy's inner loops over long axes."""
     m1 = np.roll(m, -1, axis=1)
     hh = h[..., None]
     slope = delta / hh - hh * (2.0 * m + m1) / 6.0
-    coef = np.stack([points, slope, 0.5 * m, (m1 - m) / (6.0 * hh)], axis=2)  # (B, K, 4, 2)
-    return coef.reshape(-1, 4, 2)
+    coef = np.stack([points, slope, 0.5 * m, (m1 - m) / (6.0 * hh)])  # (4, B, K, 2)
+    return np.ascontiguousarray(coef.transpose(0, 3, 1, 2).reshape(4, 2, -1))
 
 
 def _spline_eval(coef: np.ndarray, K: int, seg: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -149,12 +150,11 @@ def _spline_eval(coef: np.ndarray, K: int, seg: np.ndarray, u: np.ndarray) -> tu
     ``seg`` (B, ...) int of the splines whose `_spline_coefficients` are ``coef`` (K knots each)."""
     B = seg.shape[0]
     base = (np.arange(B) * K).reshape((B,) + (1,) * (seg.ndim - 1))
-    c = coef[(seg + base).ravel()]  # one gather: (Q, 4, 2)
-    uu = u.reshape(-1, 1)
-    c0, c1, c2, c3 = c[:, 0], c[:, 1], c[:, 2], c[:, 3]
+    c0, c1, c2, c3 = coef[:, :, (seg + base).ravel()]  # one gather: 4 x (2, Q)
+    uu = u.ravel()
     pos = c0 + uu * (c1 + uu * (c2 + uu * c3))
     d1 = c1 + uu * (2.0 * c2 + 3.0 * uu * c3)
-    return pos.reshape(seg.shape + (2,)), d1.reshape(seg.shape + (2,))
+    return np.moveaxis(pos, 0, -1).reshape(seg.shape + (2,)), np.moveaxis(d1, 0, -1).reshape(seg.shape + (2,))
 
 
 def batch_spline(control_points: np.ndarray, n: int = N_POINTS) -> np.ndarray:
@@ -210,7 +210,16 @@ def _aspect_from_moments(ixx: np.ndarray, iyy: np.ndarray, ixy: np.ndarray) -> n
 
 
 def batch_hull_area(points: np.ndarray) -> np.ndarray:
-    """Exact convex-hull area (B,) of B point sets (B, M, 2), vectorised over B.
+    """Exact convex-hull area (B,) of B point sets (B, M, 2): Andrew's monotone chain per set, in
+    one compiled Warp CPU kernel (`warpgrain.shape._kernels`); `batch_hull_area_numpy` is the same
+    number in pure numpy."""
+    from warpgrain.shape import _kernels
+
+    return _kernels.hull_area(np.asarray(points, dtype=np.float64))
+
+
+def batch_hull_area_numpy(points: np.ndarray) -> np.ndarray:
+    """Exact convex-hull area (B,) of B point sets (B, M, 2), vectorised over B in numpy.
 
     Quickhull on points sorted by angle about their mean (which lies inside the hull). The extreme
     points in ``HULL_DIRECTIONS`` directions are hull vertices; between consecutive ones lie
@@ -365,6 +374,31 @@ def _ball_curvature(pi: np.ndarray, ni: np.ndarray, pj: np.ndarray, tol: np.ndar
     return den / (dx * dx + dy * dy + t * t)
 
 
+def _pair_curvature(pi: np.ndarray, ni: np.ndarray, pj: np.ndarray, tol: np.ndarray) -> np.ndarray:
+    """Inverse shrinking-ball radius (B, Q) for matched tangent/constraint pairs (B, Q, 2)."""
+    dx, dy = pj[..., 0] - pi[..., 0], pj[..., 1] - pi[..., 1]
+    t = tol[:, None]
+    return (2.0 * (ni[..., 0] * dx + ni[..., 1] * dy) - t) / (dx * dx + dy * dy + t * t)
+
+
+def _ball_max(
+    pt: np.ndarray, nn: np.ndarray, pj: np.ndarray, tol: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Largest inverse shrinking-ball radius over the constraint points, and which point, for
+    tangent points pt with normals nn (B, C, S, 2) against pj (B, J, 2) (shared by the C
+    candidates) or (B, C, J, 2): two (B, C, S) arrays. One Warp kernel (`_kernels.ball_max`)."""
+    from warpgrain.shape import _kernels
+
+    B, C, S, _ = pt.shape
+    if pj.ndim == 3:
+        k, j = _kernels.ball_max(pt.reshape(B, C * S, 2), nn.reshape(B, C * S, 2), pj, tol)
+    else:
+        k, j = _kernels.ball_max(
+            pt.reshape(B * C, S, 2), nn.reshape(B * C, S, 2), pj.reshape(B * C, -1, 2), np.repeat(tol, C)
+        )
+    return k.reshape(B, C, S), j.reshape(B, C, S)
+
+
 def _best_tangent(
     spline: _Spline,
     orient: np.ndarray,
@@ -383,14 +417,7 @@ def _best_tangent(
     recentred copy: ``binding[..., 0:3]`` are the binding points at best - 1 step, best, best + 1."""
     ss = s[..., None] + np.linspace(-half, half, steps)  # (B, C, S)
     pt, nn = spline.at(ss, orient)
-    if pj.ndim == 3:  # constraints shared by all candidates: matrix-product form
-        B, C, S = ss.shape
-        kk = _ball_curvature_matrix(pt.reshape(B, C * S, 2), nn.reshape(B, C * S, 2), pj, tol * tol)
-        kk = kk.reshape(B, C, S, -1)
-    else:
-        kk = _ball_curvature(pt, nn, pj, tol)  # (B, C, S, J)
-    bind = np.argmax(kk, axis=-1)  # (B, C, S)
-    k = np.take_along_axis(kk, bind[..., None], axis=-1)[..., 0]
+    k, bind = _ball_max(pt, nn, pj, tol)  # (B, C, S)
     k = np.where(k > 0.0, k, np.inf)  # <= 0: no constraint at all (degenerate), never the best
     best = np.argmin(k, axis=-1)[..., None]
     near = np.clip(best + np.array([-1, 0, 1]), 0, steps - 1)
@@ -411,8 +438,8 @@ def _inscribed(spline: _Spline, orient: np.ndarray, normals: np.ndarray) -> tupl
     sj = max(1, M // 125)
     I = np.arange(0, M, si)
     J = np.arange(0, M, sj)
-    kc = _ball_curvature_matrix(p[:, I], normals[:, I], p[:, J], tol * tol)  # (B, nI, nJ)
-    k_i = kc.max(axis=2)
+    k_i, ja = _ball_max(p[:, None, I], normals[:, None, I], p[:, J], tol)  # (B, 1, nI)
+    k_i, ja = k_i[:, 0], ja[:, 0]
     r_i = np.where(k_i > 0.0, 1.0 / np.where(k_i > 0.0, k_i, 1.0), 0.0)
     # Score each gap between coarse tangent points i and i+1. The ball is bound by the point that
     # binds at i (A) or the one that binds at i+1 (B); with the inverse radii against A and B taken
@@ -420,11 +447,13 @@ def _inscribed(spline: _Spline, orient: np.ndarray, normals: np.ndarray) -> tupl
     # point jumps (a third contact), that peak can be narrow and far above both ends.
     nI = len(I)
     rows = np.arange(B)[:, None]
-    i0, i1 = np.broadcast_to(np.arange(nI), (B, nI)), np.broadcast_to((np.arange(nI) + 1) % nI, (B, nI))
-    ja = np.argmax(kc, axis=2)
+    i1 = np.broadcast_to((np.arange(nI) + 1) % nI, (B, nI))
     jb = np.roll(ja, -1, axis=1)
     ka0, kb1 = k_i, np.roll(k_i, -1, axis=1)
-    kb0, ka1 = kc[rows, i0, jb], kc[rows, i1, ja]
+    pI, nrmI = p[:, I], normals[:, I]
+    pJ = p[:, J]
+    kb0 = _pair_curvature(pI, nrmI, pJ[rows, jb], tol)  # tangent i against what binds at i + 1
+    ka1 = _pair_curvature(pI[rows, i1], nrmI[rows, i1], pJ[rows, ja], tol)  # and i + 1 against i's
     with np.errstate(divide="ignore", invalid="ignore"):
         t = (kb0 - ka0) / ((ka1 - ka0) - (kb1 - kb0))
         kx = ka0 + (ka1 - ka0) * t
@@ -451,10 +480,18 @@ def _inscribed(spline: _Spline, orient: np.ndarray, normals: np.ndarray) -> tupl
     # Fine 1: tangent points every 2 samples over +-si, against every sj-th point (all of the
     # boundary, so no constraining place is missed; the coarse spacing overestimates by its sagitta).
     pj = p[:, J]
-    s, k1, bind = _best_tangent(spline, orient, pj, tol, s, 0.6 * si, 7)
+    s, k1, bind = _best_tangent(spline, orient, pj, tol, s, float(si), si + 1)
     keep = np.argsort(k1, axis=1)[:, :2]  # the two largest balls go on
     s = np.take_along_axis(s, keep, axis=1)
+    k1 = np.take_along_axis(k1, keep, axis=1)
     bind = np.take_along_axis(bind, keep[..., None], axis=1)
+    # Their centres are inscribed-circle candidates already (a plateau, e.g. between parallel
+    # sides, is best left where fine 1 put it: windows there can mislead the finer searches).
+    pt, nn = spline.at(s, orient)
+    centres = pt + np.where(np.isfinite(k1), 1.0 / k1, 0.0)[..., None] * nn
+    best_dist, _ = _point_segment_distance(centres, p)
+    best_dist = np.where(_inside(centres, p), best_dist, 0.0)
+    best_centre = centres
     # Fine 2-4 against full-resolution windows about the points that bind the balls at the best
     # position and its neighbours (the ones the ball meets as its tangent point moves). The exact
     # distance of the centre to the polygon is the radius; the polygon's nearest place to the
@@ -462,8 +499,6 @@ def _inscribed(spline: _Spline, orient: np.ndarray, normals: np.ndarray) -> tupl
     # catches a constraint that fell between the windows.
     window = np.arange(-2 * sj, 2 * sj + 1)
     jf = (J[bind][..., None] + window).reshape(B, 2, -1) % M
-    best_dist = np.full((B, 2), -1.0)
-    best_centre = np.zeros((B, 2, 2))
     for sweep in range(2):
         pj = p[rows3, jf]
         if sweep == 0:

@@ -34,7 +34,7 @@ import warp as wp
 
 NP = 4
 """Contact patches kept per direction of a pair (and per grain-wall pair)."""
-NS = 4
+NS = 2 * NP
 """Tangential-history slots per pair and per grain-wall pair (>= NP)."""
 GAP = 2
 """Penetrating nodes at most this many indices apart belong to the same patch."""
@@ -76,6 +76,7 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
     ``frictional`` (mu > 0) and has one grain type (``single_type``) or several."""
     F = {"float32": wp.float32, "float64": wp.float64}[dtype]
     V2 = wp.types.vector(2, F)
+    P2 = wp.vec2d  # absolute positions are always float64 (see the module docstring)
     V4 = wp.types.vector(NS, F)
     FRICTION = frictional
     SINGLE = single_type
@@ -339,7 +340,7 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
         geo: Geometry,
         gr: Grains,
         law: Law,
-        pos: wp.array(dtype=V2),
+        pos: wp.array(dtype=P2),
         rot_cs: wp.array(dtype=V2),
         vel: wp.array(dtype=V2),
         omg: wp.array(dtype=F),
@@ -356,15 +357,18 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
         torque: wp.array(dtype=F),
         overlap: wp.array(dtype=F),
         counters: wp.array(dtype=wp.float64),
+        touching: wp.array(dtype=wp.int32),
     ):
         p = wp.tid()
         if p >= pair_count[0]:
             return
         i = pair_i[p]
         j = pair_j[p]
-        xi_ = pos[i]
-        xj_ = pos[j]
-        dxy = xj_ - xi_
+        # work relative to grain i's centre: float32 keeps full precision on small vectors
+        d64 = pos[j] - pos[i]
+        xi_ = V2()
+        xj_ = V2(F(d64[0]), F(d64[1]))
+        dxy = xj_
         rr_ = gr.radius[i] + gr.radius[j]
         if wp.dot(dxy, dxy) >= rr_ * rr_:
             h_flags[p] = 0
@@ -544,6 +548,8 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
                     m += 1
         h_flags[p] = (1 << m) - 1
         if m > 0:
+            touching[i] = 1
+            touching[j] = 1
             wp.atomic_add(force, i, f_i)
             wp.atomic_add(force, j, -f_i)
             wp.atomic_add(torque, i, tq_i)
@@ -559,9 +565,9 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
         geo: Geometry,
         gr: Grains,
         law: Law,
-        wall_point: wp.array(dtype=V2),
+        wall_point: wp.array(dtype=P2),
         wall_normal: wp.array(dtype=V2),
-        pos: wp.array(dtype=V2),
+        pos: wp.array(dtype=P2),
         rot_cs: wp.array(dtype=V2),
         vel: wp.array(dtype=V2),
         omg: wp.array(dtype=F),
@@ -575,10 +581,11 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
         torque: wp.array(dtype=F),
         overlap: wp.array(dtype=F),
         counters: wp.array(dtype=wp.float64),
+        touching: wp.array(dtype=wp.int32),
     ):
         i = wp.tid()
         n_walls = wall_point.shape[0]
-        x = pos[i]
+        x64 = pos[i]
         r_b = gr.radius[i]
         t = grain_type(gr, i)
         cs_ = rot_cs[i]
@@ -599,21 +606,23 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
         n_contacts = int(0)  # noqa: UP018 - a Warp dynamic variable, not a constant
         for wi in range(n_walls):
             slot = i * n_walls + wi
-            pw = wall_point[wi]
+            # positions relative to the wall's point
+            d64 = x64 - wall_point[wi]
+            x = V2(F(d64[0]), F(d64[1]))
             nw = wall_normal[wi]
-            if wp.dot(x - pw, nw) >= r_b:
+            if wp.dot(x, nw) >= r_b:
                 w_flags[slot] = 0
                 continue
             cur = int(-1)  # noqa: UP018 - a Warp dynamic variable, not a constant
             last_k = int(-1000)  # noqa: UP018 - a Warp dynamic variable, not a constant
             for ch in range(c0, c1):
                 xc = x + rot(c, s, geo.chunk_center[ch])
-                if wp.dot(xc - pw, nw) >= geo.chunk_radius[ch]:
+                if wp.dot(xc, nw) >= geo.chunk_radius[ch]:
                     continue
                 for k in range(geo.chunk_begin[ch], geo.chunk_end[ch]):
                     r = rot(c, s, geo.node_pos[k])
                     tests += 1
-                    phi = wp.dot(x + r - pw, nw)
+                    phi = wp.dot(x + r, nw)
                     if phi >= ZERO:
                         continue
                     kl = k - node0
@@ -665,6 +674,7 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
             w_flags[slot] = (1 << m) - 1
             n_contacts += m
         if n_contacts > 0:
+            touching[i] = 1
             force[i] = force[i] + f_tot
             torque[i] = torque[i] + tq_tot
             wp.atomic_max(overlap, i, dmax / gr.d_eq[i])
@@ -676,15 +686,17 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
     def integrate(
         gr: Grains,
         gravity: V2,
-        pos_in: wp.array(dtype=V2),
-        ang_in: wp.array(dtype=F),
+        pos_in: wp.array(dtype=P2),
+        ang_in: wp.array(dtype=wp.float64),
         vel_in: wp.array(dtype=V2),
         omg_in: wp.array(dtype=F),
         force: wp.array(dtype=V2),
         torque: wp.array(dtype=F),
+        touching: wp.array(dtype=wp.int32),
+        damp: F,
         dt: F,
-        pos_out: wp.array(dtype=V2),
-        ang_out: wp.array(dtype=F),
+        pos_out: wp.array(dtype=P2),
+        ang_out: wp.array(dtype=wp.float64),
         vel_out: wp.array(dtype=V2),
         omg_out: wp.array(dtype=F),
         rot_out: wp.array(dtype=V2),
@@ -692,19 +704,25 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
         i = wp.tid()
         v = vel_in[i] + (force[i] * gr.inv_mass[i] + gravity) * dt
         w = omg_in[i] + torque[i] * gr.inv_inertia[i] * dt
-        pos_out[i] = pos_in[i] + v * dt
-        a = ang_in[i] + w * dt
+        if touching[i] == 1:
+            # global damping of grains in contact, implicit: v / (1 + gamma dt), damp = 1 / (1 + gamma dt)
+            v = v * damp
+            w = w * damp
+            touching[i] = 0
+        step = v * dt
+        pos_out[i] = pos_in[i] + P2(wp.float64(step[0]), wp.float64(step[1]))
+        a = ang_in[i] + wp.float64(w * dt)
         ang_out[i] = a
-        rot_out[i] = V2(wp.cos(a), wp.sin(a))
+        rot_out[i] = V2(F(wp.cos(a)), F(wp.sin(a)))
         vel_out[i] = v
         omg_out[i] = w
         force[i] = V2()
         torque[i] = ZERO
 
     @wp.kernel(module="unique", enable_backward=False)
-    def rotations(ang: wp.array(dtype=F), rot_out: wp.array(dtype=V2)):
+    def rotations(ang: wp.array(dtype=wp.float64), rot_out: wp.array(dtype=V2)):
         i = wp.tid()
-        rot_out[i] = V2(wp.cos(ang[i]), wp.sin(ang[i]))
+        rot_out[i] = V2(F(wp.cos(ang[i])), F(wp.sin(ang[i])))
 
     @wp.kernel(module="unique", enable_backward=False)
     def reset_stats(stats: wp.array(dtype=wp.float64)):
@@ -720,10 +738,10 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
     def monitor(
         gr: Grains,
         gravity: V2,
-        pos: wp.array(dtype=V2),
+        pos: wp.array(dtype=P2),
         vel: wp.array(dtype=V2),
         omg: wp.array(dtype=F),
-        x_ref: wp.array(dtype=V2),
+        x_ref: wp.array(dtype=P2),
         overlap: wp.array(dtype=F),
         overlap_seen: wp.array(dtype=F),
         stats: wp.array(dtype=wp.float64),
@@ -743,19 +761,20 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
         wp.atomic_max(stats, STAT_DISP, wp.float64(wp.length(x - x_ref[i])))
         ke = HALF * (gr.mass[i] * wp.dot(v, v) + gr.inertia[i] * w * w)
         wp.atomic_add(stats, STAT_KE, wp.float64(ke))
-        wp.atomic_add(stats, STAT_PE, -wp.float64(gr.mass[i]) * wp.float64(wp.dot(gravity, x)))
+        gx = wp.float64(gravity[0]) * x[0] + wp.float64(gravity[1]) * x[1]
+        wp.atomic_add(stats, STAT_PE, -wp.float64(gr.mass[i]) * gx)
         wp.atomic_max(stats, STAT_OVERLAP, wp.float64(ov))
-        wp.atomic_min(stats, STAT_XMIN, wp.float64(x[0]))
-        wp.atomic_max(stats, STAT_XMAX, wp.float64(x[0]))
-        wp.atomic_min(stats, STAT_YMIN, wp.float64(x[1]))
-        wp.atomic_max(stats, STAT_YMAX, wp.float64(x[1]))
+        wp.atomic_min(stats, STAT_XMIN, x[0])
+        wp.atomic_max(stats, STAT_XMAX, x[0])
+        wp.atomic_min(stats, STAT_YMIN, x[1])
+        wp.atomic_max(stats, STAT_YMAX, x[1])
 
     # ------------------------------------------------------------------ broadphase
     @wp.kernel(module="unique", enable_backward=False)
     def grid_assign(
-        pos: wp.array(dtype=V2),
-        origin: V2,
-        inv_cell: F,
+        pos: wp.array(dtype=P2),
+        origin: P2,
+        inv_cell: wp.float64,
         nx: int,
         ny: int,
         cell_of: wp.array(dtype=wp.int32),
@@ -784,7 +803,7 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
     @wp.func
     def neighbours(
         i: int,
-        pos: wp.array(dtype=V2),
+        pos: wp.array(dtype=P2),
         radius: wp.array(dtype=F),
         skin: F,
         cell_of: wp.array(dtype=wp.int32),
@@ -814,7 +833,7 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
                     j = sorted_ids[k]
                     if j > i:
                         d = pos[j] - x
-                        lim = ri + radius[j]
+                        lim = wp.float64(ri + radius[j])
                         if wp.dot(d, d) < lim * lim:
                             if write == 1:
                                 out_i[start + n] = i
@@ -824,7 +843,7 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
 
     @wp.kernel(module="unique", enable_backward=False)
     def pair_count_k(
-        pos: wp.array(dtype=V2),
+        pos: wp.array(dtype=P2),
         radius: wp.array(dtype=F),
         skin: F,
         cell_of: wp.array(dtype=wp.int32),
@@ -841,7 +860,7 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
 
     @wp.kernel(module="unique", enable_backward=False)
     def pair_fill(
-        pos: wp.array(dtype=V2),
+        pos: wp.array(dtype=P2),
         radius: wp.array(dtype=F),
         skin: F,
         cell_of: wp.array(dtype=wp.int32),

@@ -117,7 +117,7 @@ class Model:
     - ``grains`` (kernels.Grains): ``type`` (n,) int32, ``mass`` (n,) kg, ``inv_mass`` (n,) 1/kg,
       ``inertia`` (n,) kg m^2, ``inv_inertia`` (n,) 1/(kg m^2), ``radius`` (n,) m, ``d_eq`` (n,) m.
       Masses are per unit depth: density * area, density * polar moment of area.
-    - ``wall_point``, ``wall_normal``: (W,) vec2, m and unit.
+    - ``wall_point``: (W,) vec2d, m; ``wall_normal``: (W,) vec2, unit.
     """
 
     def __init__(
@@ -280,9 +280,9 @@ class Model:
 
     def _build_walls(self) -> None:
         f = self.np_float
-        pts = np.array([w.point for w in self.walls], dtype=f).reshape(-1, 2)
+        pts = np.array([w.point for w in self.walls], dtype=np.float64).reshape(-1, 2)
         nrm = np.array([w.normal for w in self.walls], dtype=f).reshape(-1, 2)
-        self.wall_point = wp.array(pts, dtype=self.k.V2, device=self.device)
+        self.wall_point = wp.array(pts, dtype=wp.vec2d, device=self.device)
         self.wall_normal = wp.array(nrm, dtype=self.k.V2, device=self.device)
 
     # ------------------------------------------------------------------ derived

@@ -137,6 +137,8 @@ class Solver:
         self._torque = wp.zeros(n, dtype=F, device=dev)
         self._overlap = wp.zeros(n, dtype=F, device=dev)
         self._overlap_seen = wp.zeros(n, dtype=F, device=dev)
+        self._touching = wp.zeros(n, dtype=wp.int32, device=dev)
+        self._scratch_touching = wp.zeros(n, dtype=wp.int32, device=dev)
         self._stats = wp.zeros(kn.N_STATS, dtype=wp.float64, device=dev)
         self._counters = wp.zeros(kn.N_COUNTERS, dtype=wp.float64, device=dev)
         self._pf = wp.zeros((0, 2 * kn.NP, kn.NPF), dtype=F, device=dev)
@@ -189,6 +191,7 @@ class Solver:
         torque: wp.array,
         overlap: wp.array,
         counters: wp.array,
+        touching: wp.array,
     ) -> None:
         m = self.model
         k = m.k
@@ -220,6 +223,7 @@ class Solver:
                 torque,
                 overlap,
                 counters,
+                touching,
             ],
             device=m.device,
         )
@@ -247,6 +251,7 @@ class Solver:
                     torque,
                     overlap,
                     counters,
+                    touching,
                 ],
                 device=m.device,
             )
@@ -255,7 +260,10 @@ class Solver:
         m = self.model
         k = m.k
         F = k.F
-        self._launch_forces(s_in, s_in.contacts, dt, self._force, self._torque, self._overlap, self._counters)
+        self._launch_forces(
+            s_in, s_in.contacts, dt, self._force, self._torque, self._overlap, self._counters, self._touching
+        )
+        damp = 1.0 / (1.0 + m.params.global_damping * dt)
         wp.launch(
             k.integrate,
             dim=m.n_grains,
@@ -268,6 +276,8 @@ class Solver:
                 s_in.omegas,
                 self._force,
                 self._torque,
+                self._touching,
+                F(damp),
                 F(dt),
                 s_out.positions,
                 s_out.angles,
@@ -320,7 +330,7 @@ class Solver:
         tangential history of pairs that stay listed). Returns the number of listed pairs."""
         m = self.model
         k = m.k
-        F, V2 = k.F, k.V2
+        F = k.F
         cs = state.contacts
         skin = self.skin if skin is None else float(skin)
         n = m.n_grains
@@ -342,11 +352,11 @@ class Solver:
         dev = m.device
         g["cell_count"].zero_()
         g["cell_fill"].zero_()
-        origin = V2(float(lo[0]), float(lo[1]))
+        origin = wp.vec2d(float(lo[0]), float(lo[1]))
         wp.launch(
             k.grid_assign,
             dim=n,
-            inputs=[state.positions, origin, F(1.0 / cell), nx, ny, g["cell_of"], g["cell_count"]],
+            inputs=[state.positions, origin, 1.0 / cell, nx, ny, g["cell_of"], g["cell_count"]],
             device=dev,
         )
         wp.utils.array_scan(g["cell_count"], g["cell_start"], inclusive=False)
@@ -684,7 +694,7 @@ class Solver:
         torque = wp.zeros(n, dtype=F, device=dev)
         overlap = wp.zeros(n, dtype=F, device=dev)
         counters = wp.zeros(kn.N_COUNTERS, dtype=wp.float64, device=dev)
-        self._launch_forces(scratch, cs, 0.0, force, torque, overlap, counters)
+        self._launch_forces(scratch, cs, 0.0, force, torque, overlap, counters, self._scratch_touching)
         return cs, counters.numpy().copy()
 
     def contact_pairs(self, state: State) -> np.ndarray:

@@ -29,7 +29,7 @@ class ContactState:
 
     Not double-buffered (indexed by grain and wall, never remapped):
     ``w_flags`` (n * W,) int32, ``w_xi`` (n * W, NS) m, ``w_pt`` (n * W, NS) vec2 m (body frame).
-    ``x_ref``: (n,) vec2 m, positions at the last build (for the skin rule).
+    ``x_ref``: (n,) vec2d m, positions at the last build (for the skin rule).
     """
 
     def __init__(self, model, capacity: int | None = None) -> None:
@@ -56,7 +56,7 @@ class ContactState:
         self.w_flags = wp.zeros(n * nw, dtype=wp.int32, device=dev)
         self.w_xi = wp.zeros((n * nw, kn.NS), dtype=F, device=dev)
         self.w_pt = wp.zeros((n * nw, kn.NS), dtype=V2, device=dev)
-        self.x_ref = wp.zeros(n, dtype=V2, device=dev)
+        self.x_ref = wp.zeros(n, dtype=wp.vec2d, device=dev)
 
     @staticmethod
     def estimate_capacity(model) -> int:
@@ -83,8 +83,8 @@ class ContactState:
 class State:
     """Time-varying part of a simulation (n grains), arrays on the model's device and dtype.
 
-    - ``positions``: (n,) vec2, m, centroid positions.
-    - ``angles``: (n,) float, rad, rotation of each grain from its type's local frame.
+    - ``positions``: (n,) vec2d (always float64), m, centroid positions.
+    - ``angles``: (n,) float64 (always), rad, rotation of each grain from its type's local frame.
     - ``velocities``: (n,) vec2, m/s, centroid velocities.
     - ``omegas``: (n,) float, rad/s, angular velocities (counter-clockwise positive).
     - ``rotations``: (n,) vec2, (cos, sin) of ``angles``; derived, kept in sync by the solver
@@ -124,21 +124,23 @@ class State:
         n = model.n_grains
         f = model.np_float
 
-        def arr(a, shape, name):
+        def arr(a, shape, name, dtype=f):
             if a is None:
-                return np.zeros(shape, dtype=f)
+                return np.zeros(shape, dtype=dtype)
             a = np.asarray(a, dtype=np.float64)
             if a.shape != shape:
                 raise UserError(f"{name} must have shape {shape}, got {a.shape}")
             if not np.all(np.isfinite(a)):
                 raise UserError(f"{name} contains NaN or infinite values")
-            return a.astype(f)
+            return a.astype(dtype)
 
         dev, F, V2 = model.device, model.k.F, model.k.V2
+        # poses are float64 whatever the model's dtype: 1e-4 m overlaps (k = 1e11) must be
+        # resolved 100 m from the origin, where float32 steps by 8e-6 m
         return cls(
             model,
-            wp.array(arr(positions, (n, 2), "positions"), dtype=V2, device=dev),
-            wp.array(arr(angles, (n,), "angles"), dtype=F, device=dev),
+            wp.array(arr(positions, (n, 2), "positions", np.float64), dtype=wp.vec2d, device=dev),
+            wp.array(arr(angles, (n,), "angles", np.float64), dtype=wp.float64, device=dev),
             wp.array(arr(velocities, (n, 2), "velocities"), dtype=V2, device=dev),
             wp.array(arr(omegas, (n,), "omegas"), dtype=F, device=dev),
         )
