@@ -19,7 +19,8 @@ Tolerances (each assertion states its own; measured values in brackets):
 - batch_descriptors == describe on the GA's curve (500 spline samples) to 1e-9 (R, r_max) and
   1e-12 (C, A, area); the corner counts are equal.
 - batched r_max against shapely.maximum_inscribed_circle on 200 GA-like curves: relative error
-  below 1e-3 [2e-4]; batched hull against scipy's ConvexHull: 1e-12.
+  below 1e-3 [3e-4]; batched hull (Warp kernel and numpy quickhull) against scipy's ConvexHull:
+  1e-12.
 """
 
 from __future__ import annotations
@@ -47,6 +48,7 @@ from warpgrain.shape.descriptors import (
     DESCRIPTOR_KEYS,
     batch_descriptors,
     batch_hull_area,
+    batch_hull_area_numpy,
     batch_inscribed_radius,
     batch_spline,
     boundary_points,
@@ -149,6 +151,10 @@ def test_batch_hull_is_exact():
     # Degenerate rows: repeated points and points on hull edges.
     sq = np.array([[[0, 0], [1, 0], [2, 0], [2, 2], [0, 2], [0, 0], [1, 1], [0, 1]]], float)
     assert batch_hull_area(sq)[0] == pytest.approx(4.0, abs=1e-12)
+    # The pure-numpy quickhull gives the same numbers (the Warp kernel is the monotone chain).
+    np.testing.assert_allclose(batch_hull_area_numpy(pts), batch_hull_area(pts), rtol=1e-12)
+    np.testing.assert_allclose(batch_hull_area_numpy(curves), ref, rtol=1e-12)
+    assert batch_hull_area_numpy(sq)[0] == pytest.approx(4.0, abs=1e-12)
 
 
 def test_batch_spline_is_periodic_spline():

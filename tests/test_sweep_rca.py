@@ -7,6 +7,7 @@ on a tiny pour when it is available.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import subprocess
@@ -102,8 +103,13 @@ def test_plan_tasks_points_holes_order_and_keys(library: Path) -> None:
     per_point = {(t.key.shape_id, t.key.config_hash) for t in tasks}
     assert len(per_point) == 4 and len({t.key.config_hash for t in tasks}) == 4
     assert {t.payload["sweep"] for t in tasks} == {spec.sweep_hash()}
-    # Same spec, same keys (a resumed sweep finds its rows); any setting change, new keys.
+    # Same spec, same keys (a resumed sweep finds its rows), also from a re-indexed library;
+    # any setting change, new keys.
     assert [t.key for t in plan_tasks(records, spec)[0]] == [t.key for t in tasks]
+    reindexed = [dataclasses.replace(r, point=r.point + 100) for r in records]
+    assert [t.key for t in plan_tasks(reindexed, spec)[0]] == [t.key for t in tasks]
+    moved = [dataclasses.replace(r, control_points=r.control_points * 1.01) for r in records]
+    assert not {t.key for t in plan_tasks(moved, spec)[0]} & {t.key for t in tasks}
     for change in ({"n": 91}, {"preset": "paper"}, {"box": (54.0, 402.0)}, {"dtype": "float64"},
                    {"device": "cuda"}, {"realisations": 1}):
         other = RCASweep(**{**spec.__dict__, **change})

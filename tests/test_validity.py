@@ -18,7 +18,9 @@ from warpgrain.shape.validity import (
     BOTTLENECK_ARC_FACTOR,
     BOTTLENECK_REL,
     batch_bottleneck,
+    batch_bottleneck_numpy,
     batch_self_intersects,
+    batch_self_intersects_numpy,
     bottleneck_threshold,
     check_grain,
     check_polygon,
@@ -106,6 +108,7 @@ def test_batch_self_intersects_matches_shapely(seed, sigma, k):
     got = batch_self_intersects(curves)
     ref = np.array([not shapely.LinearRing(c).is_simple for c in curves])
     np.testing.assert_array_equal(got, ref)
+    np.testing.assert_array_equal(batch_self_intersects_numpy(curves), ref)
     if sigma >= 4.0:
         assert ref.sum() >= 5 and (~ref).sum() >= 5  # both kinds are present
 
@@ -118,6 +121,11 @@ def test_batch_self_intersects_special_curves():
     loop[100:104] = loop[100] + 0.01 * np.array([[0, 0], [1, 1], [1, -1], [0, 0.5]])
     curves = np.stack([figure8, loop, ellipse(2.0, 0.5, 500)])
     assert batch_self_intersects(curves).tolist() == [True, True, False]
+    assert batch_self_intersects_numpy(curves).tolist() == [True, True, False]
+    # Short curves (fewer than 4 chains) take the all-pairs path.
+    bow = np.array([[[0.0, 0.0], [2.0, 2.0], [2.0, 0.0], [0.0, 2.0]]])
+    assert batch_self_intersects(bow).tolist() == [True]
+    assert batch_self_intersects(regular_polygon(12)[None]).tolist() == [False]
     assert not shapely.LinearRing(loop).is_simple
 
 
@@ -128,6 +136,7 @@ def test_batch_bottleneck_matches_brute_force(seed, sigma, k):
     got = batch_bottleneck(curves, thr)
     ref = np.array([brute_bottleneck(c, t) for c, t in zip(curves, thr, strict=True)])
     np.testing.assert_array_equal(got, ref)
+    np.testing.assert_array_equal(batch_bottleneck_numpy(curves, thr), ref)
     if sigma >= 3.0:
         assert ref.sum() >= 10 and (~ref).sum() >= 10  # both kinds are present
 

@@ -107,8 +107,85 @@ def _hull_area_kernel(
     area[b] = wp.float64(0.5) * s
 
 
+@wp.kernel
+def _centre_kernel(
+    pts: wp.array2d(dtype=wp.vec2d),
+    centres: wp.array2d(dtype=wp.vec2d),
+    s: wp.array2d(dtype=wp.float64),
+    own: wp.float64,
+    dist: wp.array2d(dtype=wp.float64),
+    edge: wp.array2d(dtype=wp.int32),
+    inside: wp.array2d(dtype=wp.int32),
+):
+    # Exact distance from a centre to the closed polygon, whether the centre is inside (even-odd
+    # rule), and the nearest edge among those more than ``own`` samples from index s (the ball's
+    # own tangent point).
+    b, c = wp.tid()
+    m = pts.shape[1]
+    x = centres[b, c]
+    best = wp.float64(1.0e300)
+    best_far = wp.float64(1.0e300)
+    arg = int(0)  # noqa: UP018 (Warp: a typed, mutable loop variable)
+    crossings = int(0)  # noqa: UP018
+    sc = s[b, c]
+    fm = wp.float64(m)
+    for i in range(m):
+        a = pts[b, i]
+        e = pts[b, (i + 1) % m] - a
+        ax = x - a
+        len2 = wp.dot(e, e)
+        t = wp.float64(0.0)
+        if len2 > wp.float64(0.0):
+            t = wp.clamp(wp.dot(ax, e) / len2, wp.float64(0.0), wp.float64(1.0))
+        d = ax - t * e
+        d2 = wp.dot(d, d)
+        best = wp.min(best, d2)
+        gap = wp.abs(wp.float64(i) - sc)
+        gap = gap - fm * wp.floor(gap / fm)
+        gap = wp.min(gap, fm - gap)
+        if gap >= own and d2 < best_far:
+            best_far = d2
+            arg = i
+        ay = a[1]
+        by = a[1] + e[1]
+        if (ay > x[1]) != (by > x[1]):
+            xc = a[0] + (x[1] - ay) * e[0] / e[1]
+            if x[0] < xc:
+                crossings += 1
+    dist[b, c] = wp.sqrt(best)
+    edge[b, c] = arg
+    inside[b, c] = crossings % 2
+
+
+def centre_distance(
+    points: np.ndarray, centres: np.ndarray, s: np.ndarray, own: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For centres (B, C, 2) and closed polygons (B, M, 2): exact distance to the polygon (B, C),
+    the nearest edge at least ``own`` samples away from fractional index s (B, C), and whether the
+    centre is inside (B, C) bool."""
+    _init()
+    B, C = centres.shape[:2]
+    dist = wp.empty((B, C), dtype=wp.float64, device=_DEVICE)
+    edge = wp.empty((B, C), dtype=wp.int32, device=_DEVICE)
+    inside = wp.empty((B, C), dtype=wp.int32, device=_DEVICE)
+    wp.launch(
+        _centre_kernel,
+        dim=(B, C),
+        inputs=[
+            _vec2(points),
+            _vec2(centres),
+            wp.array(np.ascontiguousarray(s, dtype=np.float64), device=_DEVICE),
+            float(own),
+        ],
+        outputs=[dist, edge, inside],
+        device=_DEVICE,
+    )
+    return dist.numpy(), edge.numpy(), inside.numpy().astype(bool)
+
+
 def _vec2(a: np.ndarray) -> wp.array:
-    return wp.array(np.ascontiguousarray(a, dtype=np.float64), dtype=wp.vec2d, device=_DEVICE)
+    # The kernels only read their inputs, so a contiguous numpy array is shared, not copied.
+    return wp.array(np.ascontiguousarray(a, dtype=np.float64), dtype=wp.vec2d, device=_DEVICE, copy=False)
 
 
 def ball_max(
@@ -153,3 +230,187 @@ def hull_area(points: np.ndarray) -> np.ndarray:
         device=_DEVICE,
     )
     return area.numpy()
+
+
+@wp.kernel
+def _bottleneck_kernel(
+    pts: wp.array2d(dtype=wp.vec2d),
+    arc: wp.array2d(dtype=wp.float64),
+    perim: wp.array(dtype=wp.float64),
+    thr: wp.array(dtype=wp.float64),
+    factor: wp.float64,
+    step: int,
+    out: wp.array(dtype=wp.int32),
+):
+    # Two levels, as batch_bottleneck_numpy: every step-th point against every other gives the
+    # answer where it is clear; pairs within the coarse spacing of the limits are re-tested on
+    # full-resolution windows (+-step) about the two coarse points.
+    b = wp.tid()
+    m = pts.shape[1]
+    t = thr[b]
+    lim = factor * t
+    per = perim[b]
+    q = (m + step - 1) // step
+    slack = wp.float64(0.0)
+    for k in range(q):
+        nxt = per
+        if k + 1 < q:
+            nxt = arc[b, (k + 1) * step]
+        slack = wp.max(slack, wp.float64(0.5) * (nxt - arc[b, k * step]))
+    found = int(0)  # noqa: UP018 (Warp: a typed, mutable loop variable)
+    for ia in range(q):
+        for ic in range(ia + 1, q):
+            if found == 0:
+                i0 = ia * step
+                j0 = ic * step
+                d = wp.length(pts[b, i0] - pts[b, j0])
+                sep = wp.abs(arc[b, i0] - arc[b, j0])
+                sep = wp.min(sep, per - sep)
+                if d < t and sep > lim:
+                    found = 1
+                elif d < t + wp.float64(2.0) * slack and sep > lim - wp.float64(2.0) * slack:
+                    for wi in range(2 * step + 1):
+                        for wj in range(2 * step + 1):
+                            i = (i0 - step + wi + m) % m
+                            j = (j0 - step + wj + m) % m
+                            dd = wp.length(pts[b, i] - pts[b, j])
+                            ss = wp.abs(arc[b, i] - arc[b, j])
+                            ss = wp.min(ss, per - ss)
+                            if dd < t and ss > lim:
+                                found = 1
+    out[b] = found
+
+
+def bottleneck(
+    points: np.ndarray, arc: np.ndarray, perim: np.ndarray, thr: np.ndarray, factor: float, step: int
+) -> np.ndarray:
+    """(B,) bool bottleneck flags; see `warpgrain.shape.validity.batch_bottleneck`."""
+    _init()
+    B = points.shape[0]
+    out = wp.empty(B, dtype=wp.int32, device=_DEVICE)
+    f64 = lambda a: wp.array(np.ascontiguousarray(a, dtype=np.float64), device=_DEVICE)  # noqa: E731
+    wp.launch(
+        _bottleneck_kernel,
+        dim=B,
+        inputs=[_vec2(points), f64(arc), f64(perim), f64(thr), float(factor), int(step)],
+        outputs=[out],
+        device=_DEVICE,
+    )
+    return out.numpy().astype(bool)
+
+
+@wp.func
+def _orient(a: wp.vec2d, b: wp.vec2d, c: wp.vec2d) -> wp.float64:
+    return (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
+
+
+@wp.func
+def _cross_edges(pts: wp.array2d(dtype=wp.vec2d), b: int, k1: int, k2: int) -> int:
+    # Do edges k1 and k2 (edge k joins points k and k + 1) share a point? Neighbours never count.
+    m = pts.shape[1]
+    diff = wp.abs(k1 - k2) % m
+    result = int(0)  # noqa: UP018
+    if diff > 1 and diff != m - 1:
+        a = pts[b, k1]
+        a2 = pts[b, (k1 + 1) % m]
+        c = pts[b, k2]
+        c2 = pts[b, (k2 + 1) % m]
+        o1 = _orient(a, a2, c)
+        o2 = _orient(a, a2, c2)
+        o3 = _orient(c, c2, a)
+        o4 = _orient(c, c2, a2)
+        box = (
+            wp.min(a[0], a2[0]) <= wp.max(c[0], c2[0])
+            and wp.min(c[0], c2[0]) <= wp.max(a[0], a2[0])
+            and wp.min(a[1], a2[1]) <= wp.max(c[1], c2[1])
+            and wp.min(c[1], c2[1]) <= wp.max(a[1], a2[1])
+        )
+        if o1 * o2 <= wp.float64(0.0) and o3 * o4 <= wp.float64(0.0) and box:
+            result = 1
+    return result
+
+
+@wp.kernel
+def _self_intersect_kernel(
+    pts: wp.array2d(dtype=wp.vec2d),
+    chain: int,
+    centre: wp.array2d(dtype=wp.vec2d),
+    radius: wp.array2d(dtype=wp.float64),
+    turn: wp.array2d(dtype=wp.float64),
+    out: wp.array(dtype=wp.int32),
+):
+    # Chains of `chain` edges: non-neighbouring chains are tested edge by edge only where their
+    # bounding circles overlap; neighbouring chains only when their total absolute turning reaches
+    # pi (below it the pair is monotone in some direction, hence simple).
+    b = wp.tid()
+    m = pts.shape[1]
+    g_n = (m + chain - 1) // chain
+    for g in range(g_n):
+        e0 = g * chain
+        e1 = wp.min(e0 + chain, m)
+        a = pts[b, e0]
+        z = pts[b, e1 % m]
+        c = wp.float64(0.5) * (a + z)
+        r = wp.float64(0.0)
+        tsum = wp.float64(0.0)
+        for k in range(e0, e1 + 1):
+            r = wp.max(r, wp.length(pts[b, k % m] - c))
+        for k in range(e0, e1):
+            ep = pts[b, k % m] - pts[b, (k - 1 + m) % m]
+            en = pts[b, (k + 1) % m] - pts[b, k % m]
+            tsum += wp.abs(wp.atan2(ep[0] * en[1] - ep[1] * en[0], wp.dot(ep, en)))
+        centre[b, g] = c
+        radius[b, g] = r
+        turn[b, g] = tsum
+    found = int(0)  # noqa: UP018
+    for g1 in range(g_n):
+        for g2 in range(g1 + 1, g_n):
+            if found == 0:
+                adjacent = g2 == g1 + 1 or (g1 == 0 and g2 == g_n - 1)
+                test = int(0)  # noqa: UP018
+                if adjacent:
+                    if turn[b, g1] + turn[b, g2] >= wp.pi:
+                        test = 1
+                elif wp.length(centre[b, g1] - centre[b, g2]) <= radius[b, g1] + radius[b, g2]:
+                    test = 1
+                if test == 1:
+                    lo1 = g1 * chain
+                    hi1 = wp.min(lo1 + chain, m)
+                    lo2 = g2 * chain
+                    hi2 = wp.min(lo2 + chain, m)
+                    for k1 in range(lo1, hi1):
+                        for k2 in range(lo2, hi2):
+                            if _cross_edges(pts, b, k1, k2) == 1:
+                                found = 1
+                    if adjacent:  # also inside each chain of the pair
+                        for k1 in range(lo1, hi1):
+                            for k2 in range(k1 + 2, hi1):
+                                if _cross_edges(pts, b, k1, k2) == 1:
+                                    found = 1
+                        for k1 in range(lo2, hi2):
+                            for k2 in range(k1 + 2, hi2):
+                                if _cross_edges(pts, b, k1, k2) == 1:
+                                    found = 1
+    out[b] = found
+
+
+def self_intersects(points: np.ndarray, chain: int) -> np.ndarray:
+    """(B,) bool self-intersection flags; see `warpgrain.shape.validity.batch_self_intersects`."""
+    _init()
+    B, M, _ = points.shape
+    g_n = -(-M // chain)
+    out = wp.empty(B, dtype=wp.int32, device=_DEVICE)
+    wp.launch(
+        _self_intersect_kernel,
+        dim=B,
+        inputs=[
+            _vec2(points),
+            int(chain),
+            wp.empty((B, g_n), dtype=wp.vec2d, device=_DEVICE),
+            wp.empty((B, g_n), dtype=wp.float64, device=_DEVICE),
+            wp.empty((B, g_n), dtype=wp.float64, device=_DEVICE),
+        ],
+        outputs=[out],
+        device=_DEVICE,
+    )
+    return out.numpy().astype(bool)

@@ -52,8 +52,14 @@ touching three places); the four best gaps are searched with tangent points movi
 (steps of 2 samples against the coarse points, then 2/5, 2/25 and 1/50 samples against
 full-resolution windows about the binding points), and the radius is the exact distance from the
 centre found to the polygon, so it is a true inscribed circle. Measured against
-shapely.maximum_inscribed_circle on ~12,000 random GA-like curves: never more than 3.4e-4 below it
-(see tests/test_descriptors.py).
+shapely.maximum_inscribed_circle on thousands of random GA-like curves: never more than 1e-3 below
+it, typically 1e-4 (see tests/test_descriptors.py).
+
+Speed. The GA costs 50 curves of 500 points per generation. The all-pairs inner loops (shrinking-ball
+curvatures, centre-to-polygon distances, convex hulls) run as compiled NVIDIA Warp CPU kernels
+(`warpgrain.shape._kernels`; one thread, compiled once into Warp's kernel cache); everything else is
+vectorised numpy over the batch, with no Python loop over individuals. `batch_hull_area_numpy` keeps
+a pure-numpy hull as the reference the tests compare the kernel with.
 """
 
 from __future__ import annotations
@@ -431,6 +437,8 @@ def _best_tangent(
 def _inscribed(spline: _Spline, orient: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Radius (B,) and centre (B, 2) of the largest circle in each polygon ``spline.p``; see
     `batch_inscribed_radius`."""
+    from warpgrain.shape import _kernels
+
     p = spline.p
     B, M, _ = p.shape
     tol = 1e-10 * np.sqrt(np.einsum("bmk,bmk->b", p, p) / M)  # length scale of round-off
@@ -489,15 +497,16 @@ def _inscribed(spline: _Spline, orient: np.ndarray, normals: np.ndarray) -> tupl
     # sides, is best left where fine 1 put it: windows there can mislead the finer searches).
     pt, nn = spline.at(s, orient)
     centres = pt + np.where(np.isfinite(k1), 1.0 / k1, 0.0)[..., None] * nn
-    best_dist, _ = _point_segment_distance(centres, p)
-    best_dist = np.where(_inside(centres, p), best_dist, 0.0)
+    window = np.arange(-2 * sj, 2 * sj + 1)
+    own = 2 * sj + 2
+    best_dist, _, inside = _kernels.centre_distance(p, centres, s, own)
+    best_dist = np.where(inside, best_dist, 0.0)
     best_centre = centres
     # Fine 2-4 against full-resolution windows about the points that bind the balls at the best
     # position and its neighbours (the ones the ball meets as its tangent point moves). The exact
     # distance of the centre to the polygon is the radius; the polygon's nearest place to the
     # centre (away from the tangent point) then joins the windows and fine 2-4 run again, which
     # catches a constraint that fell between the windows.
-    window = np.arange(-2 * sj, 2 * sj + 1)
     jf = (J[bind][..., None] + window).reshape(B, 2, -1) % M
     for sweep in range(2):
         pj = p[rows3, jf]
@@ -507,11 +516,9 @@ def _inscribed(spline: _Spline, orient: np.ndarray, normals: np.ndarray) -> tupl
         s, k, _ = _best_tangent(spline, orient, pj, tol, s, 0.04, 5)
         pt, nn = spline.at(s, orient)
         centres = pt + np.where(np.isfinite(k), 1.0 / k, 0.0)[..., None] * nn  # (B, 2, 2)
-        gap = np.abs(np.arange(M)[None, None, :] - s[..., None]) % M
-        own = np.minimum(gap, M - gap) < 2 * sj + 2
-        dist, edge = _point_segment_distance(centres, p, skip=own)
+        dist, edge, inside = _kernels.centre_distance(p, centres, s, own)
         # A centre outside the polygon (only for degenerate input) scores 0.
-        dist = np.where(_inside(centres, p), dist, 0.0)
+        dist = np.where(inside, dist, 0.0)
         better = dist > best_dist
         best_dist = np.where(better, dist, best_dist)
         best_centre = np.where(better[..., None], centres, best_centre)

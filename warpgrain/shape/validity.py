@@ -23,11 +23,11 @@ Definitions:
   than about 1.5 times its width.
 - Sharp corner: a corner (see `warpgrain.shape.descriptors`) with rho / r_max < 0.08.
 
-Cost: the hierarchical tests below are exact (no pair is missed: tests compare them with shapely
-and with brute force on hundreds of random curves) while testing only a few thousand segment or
-point pairs per smooth curve; for B = 50 curves of 500 points both together take ~4 ms of CPU
-on an unloaded core of the 2-core dev box (measured 8-13 ms there under load ~10, with a numpy
-reference op 2.8x slower than unloaded).
+Cost: the hierarchical tests are exact (no pair is missed: tests compare them with shapely and
+with brute force on hundreds of random curves) while testing only a few thousand segment or point
+pairs per smooth curve. They run as Warp CPU kernels, one thread per curve, stopping at the first
+hit (`batch_*_numpy` are the same tests in vectorised numpy, kept as references); for B = 50
+curves of 500 points each check takes 1.4-2 ms of CPU on the shared 2-core dev box.
 """
 
 from __future__ import annotations
@@ -87,6 +87,22 @@ def _pairs_cross(p: np.ndarray, rows: np.ndarray, k1: np.ndarray, k2: np.ndarray
 
 def batch_self_intersects(curves: np.ndarray) -> np.ndarray:
     """(B,) bool: does each closed curve (B, M, 2) cross or touch itself?
+
+    The test of `batch_self_intersects_numpy`, run as one compiled Warp CPU kernel (one thread
+    per curve, which stops testing at the first crossing).
+    """
+    p = np.asarray(curves, dtype=np.float64)
+    if p.ndim != 3 or p.shape[2] != 2:
+        raise ShapeError(f"curves must be a (B, M, 2) array, got shape {p.shape}")
+    if -(-p.shape[1] // CHAIN) < 4:
+        return batch_self_intersects_numpy(p)
+    from warpgrain.shape import _kernels
+
+    return _kernels.self_intersects(p - p.mean(axis=1, keepdims=True), CHAIN)
+
+
+def batch_self_intersects_numpy(curves: np.ndarray) -> np.ndarray:
+    """(B,) bool: does each closed curve (B, M, 2) cross or touch itself? (vectorised numpy)
 
     Exact for the polygon of the points, and hierarchical so that a smooth curve costs O(M):
     the edges are cut into chains of ``CHAIN`` edges. Two chains that are not neighbours can only
@@ -161,6 +177,25 @@ def batch_bottleneck(
     """(B,) bool: has each closed curve (B, M, 2) two points closer than ``threshold`` (scalar or
     (B,), length) whose boundary separation (shorter way, along the polygon) exceeds
     ``arc_factor * threshold``?
+
+    The test of `batch_bottleneck_numpy`, run as one compiled Warp CPU kernel (one thread per
+    curve, which stops at the first qualifying pair).
+    """
+    p = np.asarray(curves, dtype=np.float64)
+    if p.ndim != 3 or p.shape[2] != 2:
+        raise ShapeError(f"curves must be a (B, M, 2) array, got shape {p.shape}")
+    from warpgrain.shape import _kernels
+
+    B, M, _ = p.shape
+    thr = np.broadcast_to(np.asarray(threshold, dtype=np.float64), (B,))
+    s, perim = _arc_positions(p)
+    return _kernels.bottleneck(p - p.mean(axis=1, keepdims=True), s, perim, thr, arc_factor, max(1, M // 50))
+
+
+def batch_bottleneck_numpy(
+    curves: np.ndarray, threshold: float | np.ndarray, arc_factor: float = BOTTLENECK_ARC_FACTOR
+) -> np.ndarray:
+    """`batch_bottleneck` in vectorised numpy: (B,) bool.
 
     Exact for the curve's points, tested in two levels: every ``M // 50``-th point against every
     other gives the answer where it is clear; only pairs within the coarse spacing of the limits

@@ -21,7 +21,7 @@ Public API (other modules code against this; extend, don't break)::
                       pair_rebuilds, max_speed, kinetic_energy); report.as_dict()
     solver.steps_per_s, solver.node_checks_per_s     # of the last run
     snap = state.numpy()   # {"positions": (n,2) m, "angles": (n,) rad, "velocities": (n,2) m/s,
-                           #  "omegas": (n,) rad/s}, float64 copies
+                           #  "omegas": (n,) rad/s}, float64 copies (safe to keep)
     pairs = solver.contact_pairs(state)   # (m, 2) int64: grain pairs i<j whose shapes overlap now
     solver.energy(state)   # {"kinetic", "potential", "elastic", "total"} J per m depth
     solver.step(state_in, state_out, dt=None)   # one step; the only thing that advances time
@@ -30,6 +30,11 @@ Public API (other modules code against this; extend, don't break)::
     model.inertias, model.radii: (n,) float64 (kg, kg m^2 per m depth; m)
     state = model.state(positions, angles=None, velocities=None, omegas=None); state.copy();
     state.time (s), state.steps
+
+Material fields (`warpgrain.sim.presets`): density kg/m^3; k_n, k_s kg/s^2 (N/m per m depth);
+mu; e_n, e_s; gravity m/s^2; global_damping 1/s; dt_factor; rest_speed m/s; rest_time s;
+check_every steps; overlap_tol, energy_tol (blow-up); skin; name. Presets "paper" (Table 3) and
+"fast" (provisional, see presets.py); `get_preset(name)`; `PRESETS`.
 
 Other scenes (`warpgrain.sim.scenes`): ``scene`` (anything), ``drop``, ``incline``,
 ``disk_grain``, ``rectangle_grain``, ``c_grain``.
@@ -79,12 +84,23 @@ restitution and friction at 1x, 2x and 4x nodes (within 5 %).
 
 Walls: the paper's box (floor y = 0, sides x = 0 and x = width, open top) and any half-plane
 (`HalfPlane`, e.g. `HalfPlane.incline(theta)`), with the same law. Gravity -y. Integrator:
-symplectic (semi-implicit) Euler. Time step, stopping rules and blow-up detection: see
-`warpgrain.sim.solver`.
+symplectic (semi-implicit) Euler, with an optional global damping of touching grains
+(`Material.global_damping`; 0 in "paper", 1/s in "fast"). Time step (automatic:
+dt_factor * sqrt(m_crit / k)), stopping rules (at rest: the fastest boundary point slower than
+`Material.rest_speed` for `Material.rest_time`) and blow-up detection: see `warpgrain.sim.solver`.
+Accuracy of the time step: the restitution of a contact resolved in n steps is off by ~1/n and an
+elastic collision's energy by ~(pi/n)^2 (dt_factor 0.2 gives n >= 15; verification tests use
+finer steps).
 
-Specialisation: kernels are generated per float type (float32 default, float64 selectable),
-friction (mu = 0 scenes compile without tangential history) and number of grain types; scenes
-without walls never launch the wall kernel. Device "cpu" by default, "cuda" runs the same code.
+Precision: float32 arithmetic by default (float64 selectable with dtype="float64"), but absolute
+positions and angles are always float64 (`State.positions` is vec2d): a k_n = 1e11 overlap of
+1e-4 m must be resolved 100 m from the origin, where float32 positions step by 8e-6 m and the
+packing never comes to rest. Kernels work on relative positions.
+
+Specialisation: kernels are generated per float type, friction (mu = 0 scenes compile without
+tangential history) and number of grain types; scenes without walls never launch the wall
+kernel. Device "cpu" by default, "cuda" runs the same code (steps are replayed as CUDA graphs
+there, as CPU graphs on "cpu").
 """
 
 from warpgrain.sim.model import Box, HalfPlane, Model

@@ -12,20 +12,19 @@ code and a one-shape scene never reads the per-grain type. Each kernel does one 
   consecutive boundary nodes with a bounding circle) outside b's bounding circle are skipped
   whole, then single nodes outside it, so only nodes near the other grain are ever sampled.
 - ``wall_forces``: one thread per grain against every half-plane wall.
-- ``integrate``: symplectic (semi-implicit) Euler for x, y, angle; clears the force accumulators.
+- ``integrate``: symplectic (semi-implicit) Euler for x, y, angle; global damping of touching
+  grains; clears the force accumulators; caches (cos, sin) of the new angle.
 - ``monitor``: reductions the host reads every few steps (max speed, displacement since the last
   neighbour-list build, energies, deepest overlap, NaNs, bounding box).
 
-Contact law (see the `warpgrain.sim` docstring for why): penetrating nodes that are consecutive
-along the boundary (gaps of up to ``GAP`` nodes allowed) form one contact *patch*. Each patch is
-one linear spring-dashpot: normal force k_n * delta - c_n * v_n, delta = deepest node penetration,
-normal = the penetration-and-boundary-share weighted mean of the level-set gradients, contact
-point = the same weighted mean of node positions. The same contact seen from both grains is
-counted once (the deeper view). Tangential: scalar spring xi along the tangent with history,
-dashpot c_s, Coulomb cap mu * k_n * delta.
+Precision: absolute positions and angles are float64 whatever the float type; kernels work on
+positions relative to a grain's centre (or a wall's point), which float32 holds to ~1e-7 m, so
+float32 arithmetic resolves the 1e-4 m overlaps of k_n = 1e11 anywhere in a 400 m box.
+
+Contact law: see the `warpgrain.sim` docstring. Penetrating nodes consecutive along the boundary
+(gaps of up to ``GAP`` nodes) form a patch; the two views of one contact are merged; each patch is
+one linear spring in its Lehmer-mean depth, with a dashpot and a Coulomb-capped tangential spring.
 """
-
-
 
 import functools
 from types import SimpleNamespace
@@ -35,7 +34,7 @@ import warp as wp
 NP = 4
 """Contact patches kept per direction of a pair (and per grain-wall pair)."""
 NS = 2 * NP
-"""Tangential-history slots per pair and per grain-wall pair (>= NP)."""
+"""Tangential-history slots per pair and per grain-wall pair: one for every patch of both views."""
 GAP = 2
 """Penetrating nodes at most this many indices apart belong to the same patch."""
 LEHMER_Q = 12
@@ -71,20 +70,13 @@ N_COUNTERS = 4
 
 
 @functools.cache
-def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamespace:
-    """Kernels and structs for float type ``dtype`` ("float32" | "float64") and a scene that is
-    ``frictional`` (mu > 0) and has one grain type (``single_type``) or several."""
+def _base(dtype: str) -> SimpleNamespace:
+    """Structs and the kernels that do not depend on the scene's specialisation."""
     F = {"float32": wp.float32, "float64": wp.float64}[dtype]
     V2 = wp.types.vector(2, F)
     P2 = wp.vec2d  # absolute positions are always float64 (see the module docstring)
-    V4 = wp.types.vector(NS, F)
-    FRICTION = frictional
-    SINGLE = single_type
     ZERO = F(0.0)
-    ONE = F(1.0)
     HALF = F(0.5)
-    FQ = F(LEHMER_Q)
-    FQ1 = F(LEHMER_Q + 1)
 
     @wp.struct
     class Geometry:
@@ -130,6 +122,278 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
         zeta_n: F
         zeta_s: F
         mu: F
+
+    @wp.kernel(module="unique", enable_backward=False)
+    def integrate(
+        gr: Grains,
+        gravity: V2,
+        pos_in: wp.array(dtype=P2),
+        ang_in: wp.array(dtype=wp.float64),
+        vel_in: wp.array(dtype=V2),
+        omg_in: wp.array(dtype=F),
+        force: wp.array(dtype=V2),
+        torque: wp.array(dtype=F),
+        touching: wp.array(dtype=wp.int32),
+        damp: F,
+        dt: F,
+        pos_out: wp.array(dtype=P2),
+        ang_out: wp.array(dtype=wp.float64),
+        vel_out: wp.array(dtype=V2),
+        omg_out: wp.array(dtype=F),
+        rot_out: wp.array(dtype=V2),
+    ):
+        i = wp.tid()
+        v = vel_in[i] + (force[i] * gr.inv_mass[i] + gravity) * dt
+        w = omg_in[i] + torque[i] * gr.inv_inertia[i] * dt
+        if touching[i] == 1:
+            # global damping of grains in contact, implicit: v / (1 + gamma dt), damp = 1 / (1 + gamma dt)
+            v = v * damp
+            w = w * damp
+            touching[i] = 0
+        step = v * dt
+        pos_out[i] = pos_in[i] + P2(wp.float64(step[0]), wp.float64(step[1]))
+        a = ang_in[i] + wp.float64(w * dt)
+        ang_out[i] = a
+        rot_out[i] = V2(F(wp.cos(a)), F(wp.sin(a)))
+        vel_out[i] = v
+        omg_out[i] = w
+        force[i] = V2()
+        torque[i] = ZERO
+
+    @wp.kernel(module="unique", enable_backward=False)
+    def rotations(ang: wp.array(dtype=wp.float64), rot_out: wp.array(dtype=V2)):
+        i = wp.tid()
+        rot_out[i] = V2(F(wp.cos(ang[i])), F(wp.sin(ang[i])))
+
+    @wp.kernel(module="unique", enable_backward=False)
+    def reset_stats(stats: wp.array(dtype=wp.float64)):
+        big = wp.float64(1.0e300)
+        for k in range(N_STATS):
+            stats[k] = wp.float64(0.0)
+        stats[STAT_XMIN] = big
+        stats[STAT_YMIN] = big
+        stats[STAT_XMAX] = -big
+        stats[STAT_YMAX] = -big
+
+    @wp.kernel(module="unique", enable_backward=False)
+    def monitor(
+        gr: Grains,
+        gravity: V2,
+        pos: wp.array(dtype=P2),
+        vel: wp.array(dtype=V2),
+        omg: wp.array(dtype=F),
+        x_ref: wp.array(dtype=P2),
+        overlap: wp.array(dtype=F),
+        overlap_seen: wp.array(dtype=F),
+        stats: wp.array(dtype=wp.float64),
+    ):
+        i = wp.tid()
+        ov = overlap[i]
+        overlap_seen[i] = ov
+        overlap[i] = ZERO
+        x = pos[i]
+        v = vel[i]
+        w = omg[i]
+        if not (wp.isfinite(x) and wp.isfinite(v) and wp.isfinite(w)):
+            wp.atomic_add(stats, STAT_NAN, wp.float64(1.0))
+            return
+        speed = wp.float64(wp.length(v) + wp.abs(w) * gr.radius[i])
+        wp.atomic_max(stats, STAT_VMAX, speed)
+        wp.atomic_max(stats, STAT_DISP, wp.float64(wp.length(x - x_ref[i])))
+        ke = HALF * (gr.mass[i] * wp.dot(v, v) + gr.inertia[i] * w * w)
+        wp.atomic_add(stats, STAT_KE, wp.float64(ke))
+        gx = wp.float64(gravity[0]) * x[0] + wp.float64(gravity[1]) * x[1]
+        wp.atomic_add(stats, STAT_PE, -wp.float64(gr.mass[i]) * gx)
+        wp.atomic_max(stats, STAT_OVERLAP, wp.float64(ov))
+        wp.atomic_min(stats, STAT_XMIN, x[0])
+        wp.atomic_max(stats, STAT_XMAX, x[0])
+        wp.atomic_min(stats, STAT_YMIN, x[1])
+        wp.atomic_max(stats, STAT_YMAX, x[1])
+
+    # ------------------------------------------------------------------ broadphase
+    @wp.kernel(module="unique", enable_backward=False)
+    def grid_assign(
+        pos: wp.array(dtype=P2),
+        origin: P2,
+        inv_cell: wp.float64,
+        nx: int,
+        ny: int,
+        cell_of: wp.array(dtype=wp.int32),
+        cell_count: wp.array(dtype=wp.int32),
+    ):
+        i = wp.tid()
+        x = pos[i]
+        ix = wp.clamp(int(wp.floor((x[0] - origin[0]) * inv_cell)), 0, nx - 1)
+        iy = wp.clamp(int(wp.floor((x[1] - origin[1]) * inv_cell)), 0, ny - 1)
+        c = iy * nx + ix
+        cell_of[i] = c
+        wp.atomic_add(cell_count, c, 1)
+
+    @wp.kernel(module="unique", enable_backward=False)
+    def grid_scatter(
+        cell_of: wp.array(dtype=wp.int32),
+        cell_start: wp.array(dtype=wp.int32),
+        cell_fill: wp.array(dtype=wp.int32),
+        sorted_ids: wp.array(dtype=wp.int32),
+    ):
+        i = wp.tid()
+        c = cell_of[i]
+        k = wp.atomic_add(cell_fill, c, 1)
+        sorted_ids[cell_start[c] + k] = i
+
+    @wp.func
+    def neighbours(
+        i: int,
+        pos: wp.array(dtype=P2),
+        radius: wp.array(dtype=F),
+        skin: F,
+        cell_of: wp.array(dtype=wp.int32),
+        cell_start: wp.array(dtype=wp.int32),
+        cell_count: wp.array(dtype=wp.int32),
+        sorted_ids: wp.array(dtype=wp.int32),
+        nx: int,
+        ny: int,
+        out_j: wp.array(dtype=wp.int32),
+        out_i: wp.array(dtype=wp.int32),
+        start: int,
+        write: int,
+    ):
+        """Count (write = 0) or list (write = 1, from index start) the grains j > i whose bounding
+        circles come within skin of grain i's."""
+        c = cell_of[i]
+        cy = c / nx
+        cx = c - cy * nx
+        x = pos[i]
+        ri = radius[i] + skin
+        n = int(0)  # noqa: UP018 - a Warp dynamic variable, not a constant
+        for gy in range(wp.max(cy - 1, 0), wp.min(cy + 2, ny)):
+            for gx in range(wp.max(cx - 1, 0), wp.min(cx + 2, nx)):
+                cc = gy * nx + gx
+                b = cell_start[cc]
+                for k in range(b, b + cell_count[cc]):
+                    j = sorted_ids[k]
+                    if j > i:
+                        d = pos[j] - x
+                        lim = wp.float64(ri + radius[j])
+                        if wp.dot(d, d) < lim * lim:
+                            if write == 1:
+                                out_i[start + n] = i
+                                out_j[start + n] = j
+                            n += 1
+        return n
+
+    @wp.kernel(module="unique", enable_backward=False)
+    def pair_count_k(
+        pos: wp.array(dtype=P2),
+        radius: wp.array(dtype=F),
+        skin: F,
+        cell_of: wp.array(dtype=wp.int32),
+        cell_start: wp.array(dtype=wp.int32),
+        cell_count: wp.array(dtype=wp.int32),
+        sorted_ids: wp.array(dtype=wp.int32),
+        nx: int,
+        ny: int,
+        counts: wp.array(dtype=wp.int32),
+    ):
+        i = wp.tid()
+        counts[i] = neighbours(i, pos, radius, skin, cell_of, cell_start, cell_count, sorted_ids, nx, ny,
+                               counts, counts, 0, 0)
+
+    @wp.kernel(module="unique", enable_backward=False)
+    def pair_fill(
+        pos: wp.array(dtype=P2),
+        radius: wp.array(dtype=F),
+        skin: F,
+        cell_of: wp.array(dtype=wp.int32),
+        cell_start: wp.array(dtype=wp.int32),
+        cell_count: wp.array(dtype=wp.int32),
+        sorted_ids: wp.array(dtype=wp.int32),
+        nx: int,
+        ny: int,
+        offsets: wp.array(dtype=wp.int32),
+        counts: wp.array(dtype=wp.int32),
+        capacity: int,
+        pair_i: wp.array(dtype=wp.int32),
+        pair_j: wp.array(dtype=wp.int32),
+        pair_count: wp.array(dtype=wp.int32),
+    ):
+        i = wp.tid()
+        n = pos.shape[0]
+        if i == n - 1:
+            pair_count[0] = offsets[i] + counts[i]
+        if offsets[i] + counts[i] > capacity:
+            return
+        neighbours(i, pos, radius, skin, cell_of, cell_start, cell_count, sorted_ids, nx, ny,
+                   pair_j, pair_i, offsets[i], 1)
+
+    @wp.kernel(module="unique", enable_backward=False)
+    def remap_history(
+        pair_i: wp.array(dtype=wp.int32),
+        pair_j: wp.array(dtype=wp.int32),
+        pair_count: wp.array(dtype=wp.int32),
+        old_offsets: wp.array(dtype=wp.int32),
+        old_counts: wp.array(dtype=wp.int32),
+        old_pair_j: wp.array(dtype=wp.int32),
+        old_flags: wp.array(dtype=wp.int32),
+        old_xi: wp.array2d(dtype=F),
+        old_pt: wp.array2d(dtype=V2),
+        new_flags: wp.array(dtype=wp.int32),
+        new_xi: wp.array2d(dtype=F),
+        new_pt: wp.array2d(dtype=V2),
+    ):
+        p = wp.tid()
+        if p >= pair_count[0]:
+            return
+        i = pair_i[p]
+        j = pair_j[p]
+        new_flags[p] = 0
+        b = old_offsets[i]
+        for q in range(b, b + old_counts[i]):
+            if old_pair_j[q] == j:
+                new_flags[p] = old_flags[q]
+                for s in range(NS):
+                    new_xi[p, s] = old_xi[q, s]
+                    new_pt[p, s] = old_pt[q, s]
+                return
+
+    return SimpleNamespace(
+        F=F,
+        V2=V2,
+        Geometry=Geometry,
+        Grains=Grains,
+        Law=Law,
+        integrate=integrate,
+        rotations=rotations,
+        reset_stats=reset_stats,
+        monitor=monitor,
+        grid_assign=grid_assign,
+        grid_scatter=grid_scatter,
+        pair_count=pair_count_k,
+        pair_fill=pair_fill,
+        remap_history=remap_history,
+    )
+
+
+@functools.cache
+def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamespace:
+    """Kernels and structs for float type ``dtype`` ("float32" | "float64") and a scene that is
+    ``frictional`` (mu > 0) and has one grain type (``single_type``) or several."""
+    F = {"float32": wp.float32, "float64": wp.float64}[dtype]
+    V2 = wp.types.vector(2, F)
+    P2 = wp.vec2d  # absolute positions are always float64 (see the module docstring)
+    V4 = wp.types.vector(NS, F)
+    FRICTION = frictional
+    SINGLE = single_type
+    ZERO = F(0.0)
+    ONE = F(1.0)
+    HALF = F(0.5)
+    FQ = F(LEHMER_Q)
+    FQ1 = F(LEHMER_Q + 1)
+
+    base = _base(dtype)
+    Geometry = base.Geometry
+    Grains = base.Grains
+    Law = base.Law
 
     # ------------------------------------------------------------------ contact patches
     # A patch lives in per-thread scratch rows pf[p, s, :] (floats) and pn[p, s, :] (ints), so
@@ -682,254 +946,7 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
         wp.atomic_add(counters, COUNT_TESTS, wp.float64(tests))
         wp.atomic_add(counters, COUNT_CONTACTS, wp.float64(n_contacts))
 
-    @wp.kernel(module="unique", enable_backward=False)
-    def integrate(
-        gr: Grains,
-        gravity: V2,
-        pos_in: wp.array(dtype=P2),
-        ang_in: wp.array(dtype=wp.float64),
-        vel_in: wp.array(dtype=V2),
-        omg_in: wp.array(dtype=F),
-        force: wp.array(dtype=V2),
-        torque: wp.array(dtype=F),
-        touching: wp.array(dtype=wp.int32),
-        damp: F,
-        dt: F,
-        pos_out: wp.array(dtype=P2),
-        ang_out: wp.array(dtype=wp.float64),
-        vel_out: wp.array(dtype=V2),
-        omg_out: wp.array(dtype=F),
-        rot_out: wp.array(dtype=V2),
-    ):
-        i = wp.tid()
-        v = vel_in[i] + (force[i] * gr.inv_mass[i] + gravity) * dt
-        w = omg_in[i] + torque[i] * gr.inv_inertia[i] * dt
-        if touching[i] == 1:
-            # global damping of grains in contact, implicit: v / (1 + gamma dt), damp = 1 / (1 + gamma dt)
-            v = v * damp
-            w = w * damp
-            touching[i] = 0
-        step = v * dt
-        pos_out[i] = pos_in[i] + P2(wp.float64(step[0]), wp.float64(step[1]))
-        a = ang_in[i] + wp.float64(w * dt)
-        ang_out[i] = a
-        rot_out[i] = V2(F(wp.cos(a)), F(wp.sin(a)))
-        vel_out[i] = v
-        omg_out[i] = w
-        force[i] = V2()
-        torque[i] = ZERO
-
-    @wp.kernel(module="unique", enable_backward=False)
-    def rotations(ang: wp.array(dtype=wp.float64), rot_out: wp.array(dtype=V2)):
-        i = wp.tid()
-        rot_out[i] = V2(F(wp.cos(ang[i])), F(wp.sin(ang[i])))
-
-    @wp.kernel(module="unique", enable_backward=False)
-    def reset_stats(stats: wp.array(dtype=wp.float64)):
-        big = wp.float64(1.0e300)
-        for k in range(N_STATS):
-            stats[k] = wp.float64(0.0)
-        stats[STAT_XMIN] = big
-        stats[STAT_YMIN] = big
-        stats[STAT_XMAX] = -big
-        stats[STAT_YMAX] = -big
-
-    @wp.kernel(module="unique", enable_backward=False)
-    def monitor(
-        gr: Grains,
-        gravity: V2,
-        pos: wp.array(dtype=P2),
-        vel: wp.array(dtype=V2),
-        omg: wp.array(dtype=F),
-        x_ref: wp.array(dtype=P2),
-        overlap: wp.array(dtype=F),
-        overlap_seen: wp.array(dtype=F),
-        stats: wp.array(dtype=wp.float64),
-    ):
-        i = wp.tid()
-        ov = overlap[i]
-        overlap_seen[i] = ov
-        overlap[i] = ZERO
-        x = pos[i]
-        v = vel[i]
-        w = omg[i]
-        if not (wp.isfinite(x) and wp.isfinite(v) and wp.isfinite(w)):
-            wp.atomic_add(stats, STAT_NAN, wp.float64(1.0))
-            return
-        speed = wp.float64(wp.length(v) + wp.abs(w) * gr.radius[i])
-        wp.atomic_max(stats, STAT_VMAX, speed)
-        wp.atomic_max(stats, STAT_DISP, wp.float64(wp.length(x - x_ref[i])))
-        ke = HALF * (gr.mass[i] * wp.dot(v, v) + gr.inertia[i] * w * w)
-        wp.atomic_add(stats, STAT_KE, wp.float64(ke))
-        gx = wp.float64(gravity[0]) * x[0] + wp.float64(gravity[1]) * x[1]
-        wp.atomic_add(stats, STAT_PE, -wp.float64(gr.mass[i]) * gx)
-        wp.atomic_max(stats, STAT_OVERLAP, wp.float64(ov))
-        wp.atomic_min(stats, STAT_XMIN, x[0])
-        wp.atomic_max(stats, STAT_XMAX, x[0])
-        wp.atomic_min(stats, STAT_YMIN, x[1])
-        wp.atomic_max(stats, STAT_YMAX, x[1])
-
-    # ------------------------------------------------------------------ broadphase
-    @wp.kernel(module="unique", enable_backward=False)
-    def grid_assign(
-        pos: wp.array(dtype=P2),
-        origin: P2,
-        inv_cell: wp.float64,
-        nx: int,
-        ny: int,
-        cell_of: wp.array(dtype=wp.int32),
-        cell_count: wp.array(dtype=wp.int32),
-    ):
-        i = wp.tid()
-        x = pos[i]
-        ix = wp.clamp(int(wp.floor((x[0] - origin[0]) * inv_cell)), 0, nx - 1)
-        iy = wp.clamp(int(wp.floor((x[1] - origin[1]) * inv_cell)), 0, ny - 1)
-        c = iy * nx + ix
-        cell_of[i] = c
-        wp.atomic_add(cell_count, c, 1)
-
-    @wp.kernel(module="unique", enable_backward=False)
-    def grid_scatter(
-        cell_of: wp.array(dtype=wp.int32),
-        cell_start: wp.array(dtype=wp.int32),
-        cell_fill: wp.array(dtype=wp.int32),
-        sorted_ids: wp.array(dtype=wp.int32),
-    ):
-        i = wp.tid()
-        c = cell_of[i]
-        k = wp.atomic_add(cell_fill, c, 1)
-        sorted_ids[cell_start[c] + k] = i
-
-    @wp.func
-    def neighbours(
-        i: int,
-        pos: wp.array(dtype=P2),
-        radius: wp.array(dtype=F),
-        skin: F,
-        cell_of: wp.array(dtype=wp.int32),
-        cell_start: wp.array(dtype=wp.int32),
-        cell_count: wp.array(dtype=wp.int32),
-        sorted_ids: wp.array(dtype=wp.int32),
-        nx: int,
-        ny: int,
-        out_j: wp.array(dtype=wp.int32),
-        out_i: wp.array(dtype=wp.int32),
-        start: int,
-        write: int,
-    ):
-        """Count (write = 0) or list (write = 1, from index start) the grains j > i whose bounding
-        circles come within skin of grain i's."""
-        c = cell_of[i]
-        cy = c / nx
-        cx = c - cy * nx
-        x = pos[i]
-        ri = radius[i] + skin
-        n = int(0)  # noqa: UP018 - a Warp dynamic variable, not a constant
-        for gy in range(wp.max(cy - 1, 0), wp.min(cy + 2, ny)):
-            for gx in range(wp.max(cx - 1, 0), wp.min(cx + 2, nx)):
-                cc = gy * nx + gx
-                b = cell_start[cc]
-                for k in range(b, b + cell_count[cc]):
-                    j = sorted_ids[k]
-                    if j > i:
-                        d = pos[j] - x
-                        lim = wp.float64(ri + radius[j])
-                        if wp.dot(d, d) < lim * lim:
-                            if write == 1:
-                                out_i[start + n] = i
-                                out_j[start + n] = j
-                            n += 1
-        return n
-
-    @wp.kernel(module="unique", enable_backward=False)
-    def pair_count_k(
-        pos: wp.array(dtype=P2),
-        radius: wp.array(dtype=F),
-        skin: F,
-        cell_of: wp.array(dtype=wp.int32),
-        cell_start: wp.array(dtype=wp.int32),
-        cell_count: wp.array(dtype=wp.int32),
-        sorted_ids: wp.array(dtype=wp.int32),
-        nx: int,
-        ny: int,
-        counts: wp.array(dtype=wp.int32),
-    ):
-        i = wp.tid()
-        counts[i] = neighbours(i, pos, radius, skin, cell_of, cell_start, cell_count, sorted_ids, nx, ny,
-                               counts, counts, 0, 0)
-
-    @wp.kernel(module="unique", enable_backward=False)
-    def pair_fill(
-        pos: wp.array(dtype=P2),
-        radius: wp.array(dtype=F),
-        skin: F,
-        cell_of: wp.array(dtype=wp.int32),
-        cell_start: wp.array(dtype=wp.int32),
-        cell_count: wp.array(dtype=wp.int32),
-        sorted_ids: wp.array(dtype=wp.int32),
-        nx: int,
-        ny: int,
-        offsets: wp.array(dtype=wp.int32),
-        counts: wp.array(dtype=wp.int32),
-        capacity: int,
-        pair_i: wp.array(dtype=wp.int32),
-        pair_j: wp.array(dtype=wp.int32),
-        pair_count: wp.array(dtype=wp.int32),
-    ):
-        i = wp.tid()
-        n = pos.shape[0]
-        if i == n - 1:
-            pair_count[0] = offsets[i] + counts[i]
-        if offsets[i] + counts[i] > capacity:
-            return
-        neighbours(i, pos, radius, skin, cell_of, cell_start, cell_count, sorted_ids, nx, ny,
-                   pair_j, pair_i, offsets[i], 1)
-
-    @wp.kernel(module="unique", enable_backward=False)
-    def remap_history(
-        pair_i: wp.array(dtype=wp.int32),
-        pair_j: wp.array(dtype=wp.int32),
-        pair_count: wp.array(dtype=wp.int32),
-        old_offsets: wp.array(dtype=wp.int32),
-        old_counts: wp.array(dtype=wp.int32),
-        old_pair_j: wp.array(dtype=wp.int32),
-        old_flags: wp.array(dtype=wp.int32),
-        old_xi: wp.array2d(dtype=F),
-        old_pt: wp.array2d(dtype=V2),
-        new_flags: wp.array(dtype=wp.int32),
-        new_xi: wp.array2d(dtype=F),
-        new_pt: wp.array2d(dtype=V2),
-    ):
-        p = wp.tid()
-        if p >= pair_count[0]:
-            return
-        i = pair_i[p]
-        j = pair_j[p]
-        new_flags[p] = 0
-        b = old_offsets[i]
-        for q in range(b, b + old_counts[i]):
-            if old_pair_j[q] == j:
-                new_flags[p] = old_flags[q]
-                for s in range(NS):
-                    new_xi[p, s] = old_xi[q, s]
-                    new_pt[p, s] = old_pt[q, s]
-                return
-
-    return SimpleNamespace(
-        F=F,
-        V2=V2,
-        Geometry=Geometry,
-        Grains=Grains,
-        Law=Law,
-        pair_forces=pair_forces,
-        wall_forces=wall_forces,
-        integrate=integrate,
-        rotations=rotations,
-        reset_stats=reset_stats,
-        monitor=monitor,
-        grid_assign=grid_assign,
-        grid_scatter=grid_scatter,
-        pair_count=pair_count_k,
-        pair_fill=pair_fill,
-        remap_history=remap_history,
-    )
+    ns = SimpleNamespace(**vars(base))
+    ns.pair_forces = pair_forces
+    ns.wall_forces = wall_forces
+    return ns

@@ -155,10 +155,13 @@ def _device_kind(device: str) -> str:
 
 
 def _grains_digest(records: Sequence[Any]) -> str:
+    # The grains' geometry only (control points, spline samples, in order): a library that is
+    # re-indexed or copied gives the same keys, a regenerated grain new ones.
     h = hashlib.sha256()
     for r in records:
-        h.update(f"{r.point}/{r.realisation}/{r.spline_samples}/".encode())
-        h.update(np.ascontiguousarray(r.control_points, dtype="<f8").tobytes())
+        cp = np.ascontiguousarray(r.control_points, dtype="<f8")
+        h.update(f"{r.spline_samples}/{cp.shape[0]}/".encode())
+        h.update(cp.tobytes())
     return h.hexdigest()[:16]
 
 
@@ -203,7 +206,7 @@ def plan_tasks(records: Iterable[Any], spec: RCASweep) -> tuple[list[Task], list
     tasks = []
     for rep in range(spec.repeats):
         for point, target, grains in points:
-            cfg = {**sweep_cfg, "grains": _grains_digest(grains), "point": point}
+            cfg = {**sweep_cfg, "grains": _grains_digest(grains)}
             sid = shape_id(*target)
             payload = {
                 "shape_id": sid,
