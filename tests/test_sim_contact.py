@@ -160,3 +160,33 @@ def test_incline_wall_normal_direction():
     wall = HalfPlane.incline(math.radians(30))
     assert np.allclose(wall.normal, (-0.5, math.sqrt(3) / 2))
     assert wall.distance(np.array([[0.0, 1.0]]))[0] == pytest.approx(math.sqrt(3) / 2)
+
+
+def test_non_convex_contact_has_one_patch_per_touching_place():
+    """A disk wedged in the mouth of a C touches both tips: two contact patches, each pushing the
+    disk out of the mouth; the pair's net force points out of the C."""
+    from warpgrain.sim.scenes import c_grain
+
+    c = c_grain(1.5, 0.9, 1.6)
+    v = c.vertices
+    edges = np.roll(v, -1, axis=0) - v
+    cut = np.nonzero(np.hypot(*edges.T) > 0.5)[0]  # the two straight ends of the C
+    assert len(cut) == 2
+    tips = v[cut] + 0.5 * edges[cut]
+    mouth = tips.mean(axis=0)
+    out = mouth / np.linalg.norm(mouth)  # from the C's centroid out through the mouth
+    half_gap = 0.5 * np.linalg.norm(tips[0] - tips[1])
+    disk = disk_grain(half_gap + 0.05, n_nodes=100)
+    mat = material()
+    model, state = scene([c, disk], [0, 1], np.array([[0.0, 0.0], mouth]), params=mat)
+    solver = Solver(model)
+    cs, _ = solver._detect(state)
+    flags = cs.h_flags[cs.active].numpy()[: cs.n_pairs]
+    assert len(flags) == 1 and bin(int(flags[0])).count("1") == 2
+    # one step from rest: the disk is pushed out of the mouth, the C the other way
+    twin = state.twin()
+    solver.step(state, twin, dt=1e-5)
+    dv = twin.numpy()["velocities"]
+    assert dv[1] @ out > 0 and dv[0] @ out < 0
+    # symmetric up to where the nodes happen to fall on the two tips
+    assert abs(dv[1] @ np.array([-out[1], out[0]])) < 0.1 * (dv[1] @ out)

@@ -70,3 +70,31 @@ def test_square_slides_beyond_mu(deg):
     a = fitted_acceleration(rows)
     assert a == pytest.approx(G0 * (math.sin(theta) - MU * math.cos(theta)), rel=0.03)
     assert np.abs(rows[-1, 3]) < 0.02  # slides flat, does not tumble
+
+
+def test_stacked_squares_hold_through_neighbour_list_rebuilds():
+    """Grain-grain static friction: a square resting on a square on a 20 degree slope stays put,
+    and its tangential history survives rebuilds of the neighbour list (remapped by pair)."""
+    from warpgrain.sim import HalfPlane
+    from warpgrain.sim.scenes import scene
+
+    theta = math.radians(20.0)
+    g = rectangle_grain(2.0, 2.0, n_nodes=100)
+    n = np.array([-math.sin(theta), math.cos(theta)])
+    mat = get_preset("paper").replace(k_n=1e8, k_s=1e8, mu=MU)
+    final = []
+    for rebuild in (False, True):
+        model, state = scene([g], [0, 0], np.array([n * 1.0, n * 3.0]), np.array([theta, theta]), params=mat,
+                             walls=[HalfPlane.incline(theta)])
+        solver = Solver(model)
+        solver.run(state, t_max=2.0, until_rest=False)  # settle into contact
+        s0 = state.numpy()
+        for _ in range(5):
+            if rebuild:
+                solver.build_pairs(state)  # a rebuild must keep the pair's tangential spring
+            solver.run(state, t_max=0.2, until_rest=False)
+        s1 = state.numpy()
+        assert np.abs(s1["positions"] - s0["positions"]).max() < 2e-5  # held by friction
+        assert len(solver.contact_pairs(state)) == 1
+        final.append(s1["positions"])
+    assert np.allclose(final[0], final[1], rtol=0, atol=1e-9)

@@ -86,7 +86,7 @@ def _base(dtype: str) -> SimpleNamespace:
         t_node_count: wp.array(dtype=wp.int32)  # (T,) nodes of the type
         t_chunk_start: wp.array(dtype=wp.int32)  # (T,) first chunk of the type
         t_chunk_count: wp.array(dtype=wp.int32)  # (T,)
-        t_radius: wp.array(dtype=F)  # (T,) m, bounding radius incl. one level-set cell of margin
+        t_radius: wp.array(dtype=F)  # (T,) m, bounding radius + a quarter level-set cell
         t_h_node: wp.array(dtype=F)  # (T,) m, mean node spacing
         t_ls_start: wp.array(dtype=wp.int32)  # (T,) offset into ls
         t_ls_nx: wp.array(dtype=wp.int32)  # (T,)

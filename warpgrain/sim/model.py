@@ -109,7 +109,7 @@ class Model:
 
     - ``geometry`` (a kernels.Geometry struct): per type T: ``t_node_start``, ``t_node_count``,
       ``t_chunk_start``, ``t_chunk_count`` (T,) int32; ``t_radius`` (T,) m (bounding radius plus
-      one level-set cell); ``t_h_node`` (T,) m (mean node spacing); ``t_ls_start``, ``t_ls_nx``,
+      a quarter level-set cell); ``t_h_node`` (T,) m (mean node spacing); ``t_ls_start``, ``t_ls_nx``,
       ``t_ls_ny`` (T,) int32; ``t_ls_origin`` (T,) vec2 m; ``t_ls_inv_h`` (T,) 1/m. Flat:
       ``node_pos`` (N,) vec2 m and ``node_w`` (N,) m (boundary share) in the local frame;
       ``chunk_center`` (C,) vec2 m, ``chunk_radius`` (C,) m, ``chunk_begin``/``chunk_end`` (C,)
@@ -195,8 +195,10 @@ class Model:
             nodes.append(pts)
             weights.append(w)
             ny, nx = ls.values.shape
-            # Margin of one cell: the bilinear interpolant may dip below zero just outside the polygon.
-            r = max(g.bounding_radius, float(np.max(np.hypot(*pts.T)))) + ls.spacing
+            # Margin of a quarter cell: the bilinear interpolant of the distance can dip below zero just
+            # outside the polygon only where the distance is concave (outside reflex corners, well
+            # inside the bounding circle); at the bounding circle the boundary is convex.
+            r = max(g.bounding_radius, float(np.max(np.hypot(*pts.T)))) + 0.25 * ls.spacing
             radius.append(r)
             h_node.append(g.perimeter / n)
             ls_start.append(l_off)

@@ -563,12 +563,17 @@ class Solver:
         if t_max is None and max_steps is None and not until_rest:
             raise UserError("run needs a stop: t_max, max_steps or until_rest=True")
         limit = math.inf
+        stop = "max_steps"
         if max_steps is not None:
+            if int(max_steps) < 0:
+                raise UserError(f"max_steps must be >= 0, got {max_steps!r}")
             limit = int(max_steps)
         if t_max is not None:
-            if not (math.isfinite(t_max) and t_max >= 0):
+            if not (isinstance(t_max, (int, float)) and math.isfinite(t_max) and t_max >= 0):
                 raise UserError(f"t_max must be a non-negative number of seconds, got {t_max!r}")
-            limit = min(limit, int(math.ceil(t_max / self.dt - 1e-9)))
+            t_steps = int(math.ceil(t_max / self.dt - 1e-9))
+            if t_steps < limit:
+                limit, stop = t_steps, "t_max"
         if callback is not None and not callback_every:
             callback_every = p.check_every
         if callback_every is not None and int(callback_every) < 1:
@@ -589,7 +594,6 @@ class Solver:
         done = 0
         rest_acc = -1  # steps since the first of the consecutive checks below rest_speed
         at_rest = False
-        stop = "max_steps" if max_steps is not None else "t_max"
         g_dt = p.gravity * self.dt
         half_skin = 0.5 * self.skin
         while done < limit:
