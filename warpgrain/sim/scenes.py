@@ -65,8 +65,8 @@ def pluviation(
     """The paper's gas state: ``n`` grains drawn from ``shapes`` on a grid in ``box``.
 
     Grid: ``spacing`` m apart, ``per_row`` per row (fewer if the box is narrower), rows centred in
-    x, the first row one half-spacing above the floor (grains may start above the nominal box
-    height; the top is open). Types: ``counts[t]`` grains of shape t if given, else round-robin;
+    x, the first row one half-spacing above the floor (or one bounding radius, if larger; grains
+    may start above the nominal box height: the top is open). Types: ``counts[t]`` grains of shape t if given, else round-robin;
     the assignment to grid places is shuffled. Each grain gets a uniform random orientation, a
     speed uniform in [-speed, speed] m/s along a uniform random direction, and no spin. Grains are
     used at their own size (scale them first, e.g. ``Grain.scaled_to_area(6.0)``). If a grain is
@@ -97,15 +97,20 @@ def pluviation(
     if cols < 1:
         raise UserError(f"box width {box.width} m is narrower than the grid spacing {spacing} m")
     x0 = 0.5 * (box.width - cols * spacing) + 0.5 * spacing
+    r_bound = np.array([g.bounding_radius for g in shapes])
+    # the first row clears the floor whatever the orientation (grains longer than the spacing)
+    y0 = max(0.5 * spacing, 1.01 * float(r_bound.max()))
+    if x0 < 1.01 * float(r_bound.max()):
+        raise UserError(f"grains of bounding radius {r_bound.max():.3g} m do not fit {cols} per row in a "
+                        f"{box.width} m box; use a wider box or fewer per row")
     idx = np.arange(n)
-    positions = np.stack([x0 + spacing * (idx % cols), 0.5 * spacing + spacing * (idx // cols)], axis=1)
+    positions = np.stack([x0 + spacing * (idx % cols), y0 + spacing * (idx // cols)], axis=1)
 
     angles = rng.uniform(0.0, 2.0 * np.pi, n)
     s = rng.uniform(-speed, speed, n)
     direction = rng.uniform(0.0, 2.0 * np.pi, n)
     velocities = np.stack([s * np.cos(direction), s * np.sin(direction)], axis=1)
 
-    r_bound = np.array([g.bounding_radius for g in shapes])
     if 2.0 * r_bound.max() >= spacing:
         angles = _separate(shapes, types, positions, angles, spacing, rng)
     return scene(
