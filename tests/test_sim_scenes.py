@@ -69,6 +69,7 @@ def test_long_grains_get_non_overlapping_orientations():
     model, state = pluviation([long], 30, seed=2)
     s = state.numpy()
     polys = [Polygon(long.placed(p, a)) for p, a in zip(s["positions"], s["angles"], strict=True)]
+    assert min(p.bounds[1] for p in polys) > 0.0  # the first row clears the floor
     for i in range(len(polys)):
         for j in range(i + 1, len(polys)):
             assert not polys[i].intersects(polys[j])

@@ -86,6 +86,9 @@ EVEN_SPACING = 2.0
 """A polygon with exactly N_POINTS vertices whose largest edge is at most this times the mean is
 taken as the N_POINTS points as it is."""
 
+N_CANDIDATES = 8
+"""Gaps between coarse tangent points searched for the largest inscribed circle (distinct places);
+wiggly outlines with many lobes need several."""
 HULL_DIRECTIONS = 32
 """Directions whose extreme points seed the batched convex hull (more: fewer rounds, more setup)."""
 
@@ -476,13 +479,13 @@ def _inscribed(spline: _Spline, orient: np.ndarray, normals: np.ndarray) -> tupl
     idx = np.arange(nI)[None, :]
     picks = []
     taken = np.zeros((B, nI), dtype=bool)
-    for sc in (score, score, score, sampled):
+    for sc in (score,) * (N_CANDIDATES - 1) + (sampled,):
         k = np.argmax(np.where(taken, -1.0, sc), axis=1)
         picks.append(k)
         d = np.abs(idx - k[:, None])
         taken |= np.minimum(d, nI - d) <= 2
     cand = np.stack(picks, axis=1)  # (B, 4) gaps
-    pos = np.where(np.arange(4) < 3, np.take_along_axis(at, cand, axis=1), 0.5)
+    pos = np.where(np.arange(N_CANDIDATES) < N_CANDIDATES - 1, np.take_along_axis(at, cand, axis=1), 0.5)
     s = (I[cand] + si * pos).astype(np.float64)
     rows3 = np.arange(B)[:, None, None]
     # Fine 1: tangent points every 2 samples over +-si, against every sj-th point (all of the

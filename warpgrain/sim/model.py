@@ -133,9 +133,9 @@ class Model:
         init_warp()
         if dtype not in ("float32", "float64"):
             raise UserError(f"dtype must be 'float32' or 'float64', got {dtype!r}")
-        self.params: Material = get_preset(params) if not isinstance(params, Material) else params
         if params is None:
-            self.params = get_preset("paper")
+            params = "paper"
+        self.params: Material = params if isinstance(params, Material) else get_preset(params)
         self.grain_types: list[Grain] = list(grain_types)
         if not self.grain_types:
             raise UserError("a model needs at least one grain type")

@@ -66,12 +66,12 @@ def pluviation(
 
     Grid: ``spacing`` m apart, ``per_row`` per row (fewer if the box is narrower), rows centred in
     x, the first row one half-spacing above the floor (or one bounding radius, if larger; grains
-    may start above the nominal box height: the top is open). Types: ``counts[t]`` grains of shape t if given, else round-robin;
-    the assignment to grid places is shuffled. Each grain gets a uniform random orientation, a
-    speed uniform in [-speed, speed] m/s along a uniform random direction, and no spin. Grains are
-    used at their own size (scale them first, e.g. ``Grain.scaled_to_area(6.0)``). If a grain is
-    longer than the spacing, an orientation that would overlap an already placed neighbour is
-    drawn again (up to 200 times).
+    may start above the nominal box height: the top is open). Types: ``counts[t]`` grains of
+    shape t if given, else round-robin; the assignment to grid places is shuffled. Each grain gets
+    a uniform random orientation, a speed uniform in [-speed, speed] m/s along a uniform random
+    direction, and no spin. Grains are used at their own size (scale them first, e.g.
+    ``Grain.scaled_to_area(6.0)``). If a grain is longer than the spacing, an orientation that
+    would overlap an already placed neighbour is drawn again (up to 200 times).
     """
     shapes = list(shapes)
     if not shapes:
