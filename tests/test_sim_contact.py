@@ -18,7 +18,8 @@ G0 = 9.81
 
 
 def material(**kw):
-    base = dict(k_n=1e8, k_s=1e8, mu=0.5, e_n=0.4, e_s=0.5, gravity=0.0)
+    # the settling damping is switched off: these tests check the contact law alone
+    base = dict(k_n=1e8, k_s=1e8, mu=0.5, e_n=0.4, e_s=0.5, gravity=0.0, global_damping=0.0)
     base.update(kw)
     return get_preset("paper").replace(**base)
 

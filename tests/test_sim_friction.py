@@ -14,7 +14,7 @@ MU = 0.5
 
 def run_on_incline(grain, theta_deg, t_end=1.0, k=1e8):
     theta = math.radians(theta_deg)
-    mat = get_preset("paper").replace(k_n=k, k_s=k, mu=MU)
+    mat = get_preset("paper").replace(k_n=k, k_s=k, mu=MU, global_damping=0.0)
     model, state = incline(grain, theta, params=mat)
     solver = Solver(model)
     down = -np.array([math.cos(theta), math.sin(theta)])

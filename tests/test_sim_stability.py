@@ -18,7 +18,9 @@ def test_elastic_frictionless_gas_conserves_energy():
     elastic) drifts by < 1 % in 1e4 steps."""
     # dt_factor 0.05: each collision's energy error is ~ (omega dt)^2 (symplectic Euler across the
     # kink where a contact starts), so elastic collisions need a finer step than dissipative ones
-    mat = get_preset("paper").replace(k_n=1e7, k_s=1e7, mu=0.0, e_n=1.0, e_s=1.0, gravity=0.0, dt_factor=0.05)
+    mat = get_preset("paper").replace(
+        k_n=1e7, k_s=1e7, mu=0.0, e_n=1.0, e_s=1.0, gravity=0.0, dt_factor=0.05, global_damping=0.0
+    )
     shapes = [disk_grain(1.0, n_nodes=80), rectangle_grain(1.6, 1.2, n_nodes=80)]
     rng = np.random.default_rng(3)
     n = 24
@@ -139,3 +141,18 @@ def test_stable_dt_formula():
     assert model.critical_mass == pytest.approx(m_crit)
     assert Solver.stable_dt(model) == pytest.approx(mat.dt_factor * math.sqrt(m_crit / mat.k_n))
     assert Solver(model, dt=1e-5).dt == 1e-5
+
+
+def test_settling_damping_stops_a_disk_rocking_on_its_facets():
+    """At Table 3's stiffness a 100-node disk is a 100-gon: set rolling slowly on the floor it
+    rocks on a facet with hardly any loss. The settling damping (slow touching grains only)
+    brings it to rest; without it, it is still rocking."""
+    g = disk_grain(1.0).scaled_to_area(6.0)
+    r = g.bounding_radius
+    out = {}
+    for gamma in (0.0, 1.0):
+        mat = get_preset("paper").replace(global_damping=gamma)
+        model, state = drop(g, r - 1e-6, velocity=(0.05, 0.0), omega=-0.05 / r, params=mat)
+        out[gamma] = Solver(model).run(state, t_max=8.0)
+    assert out[1.0].at_rest
+    assert not out[0.0].at_rest and out[0.0].max_speed > 0.01

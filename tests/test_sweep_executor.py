@@ -301,4 +301,4 @@ def test_unstorable_result_is_a_logged_failure_not_a_crash(tmp_path: Path) -> No
         summary = run_tasks(unstorable_task, tasks, store, ex, progress=False)
         assert (summary.done, summary.failed) == (2, 2)
         assert all("TypeError" in msg for _, msg in summary.failures)
-        assert {k.seed for k in store.keys()} == {0, 2} and len(store.failures()) == 2
+        assert {k.seed for k, _ in store.rows()} == {0, 2} and len(store.failures()) == 2

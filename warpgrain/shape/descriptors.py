@@ -86,9 +86,6 @@ EVEN_SPACING = 2.0
 """A polygon with exactly N_POINTS vertices whose largest edge is at most this times the mean is
 taken as the N_POINTS points as it is."""
 
-N_CANDIDATES = 8
-"""Gaps between coarse tangent points searched for the largest inscribed circle (distinct places);
-wiggly outlines with many lobes need several."""
 HULL_DIRECTIONS = 32
 """Directions whose extreme points seed the batched convex hull (more: fewer rounds, more setup)."""
 
@@ -479,23 +476,21 @@ def _inscribed(spline: _Spline, orient: np.ndarray, normals: np.ndarray) -> tupl
     idx = np.arange(nI)[None, :]
     picks = []
     taken = np.zeros((B, nI), dtype=bool)
-    for sc in (score,) * (N_CANDIDATES - 1) + (sampled,):
+    for sc in (score, score, score, sampled):
         k = np.argmax(np.where(taken, -1.0, sc), axis=1)
         picks.append(k)
         d = np.abs(idx - k[:, None])
         taken |= np.minimum(d, nI - d) <= 2
     cand = np.stack(picks, axis=1)  # (B, 4) gaps
-    pos = np.where(np.arange(N_CANDIDATES) < N_CANDIDATES - 1, np.take_along_axis(at, cand, axis=1), 0.5)
+    pos = np.where(np.arange(4) < 3, np.take_along_axis(at, cand, axis=1), 0.5)
     s = (I[cand] + si * pos).astype(np.float64)
     rows3 = np.arange(B)[:, None, None]
     # Fine 1: tangent points every 2 samples over +-si, against every sj-th point (all of the
     # boundary, so no constraining place is missed; the coarse spacing overestimates by its sagitta).
     pj = p[:, J]
     s, k1, bind = _best_tangent(spline, orient, pj, tol, s, float(si), si + 1)
-    keep = np.argsort(k1, axis=1)[:, :2]  # the two largest balls go on
-    s = np.take_along_axis(s, keep, axis=1)
-    k1 = np.take_along_axis(k1, keep, axis=1)
-    bind = np.take_along_axis(bind, keep[..., None], axis=1)
+    # All four go on: a peak narrower than fine 1's step (a circle touching three places, one of
+    # them sharply curved) can rank low here and still be the largest.
     # Their centres are inscribed-circle candidates already (a plateau, e.g. between parallel
     # sides, is best left where fine 1 put it: windows there can mislead the finer searches).
     pt, nn = spline.at(s, orient)
@@ -510,11 +505,11 @@ def _inscribed(spline: _Spline, orient: np.ndarray, normals: np.ndarray) -> tupl
     # distance of the centre to the polygon is the radius; the polygon's nearest place to the
     # centre (away from the tangent point) then joins the windows and fine 2-4 run again, which
     # catches a constraint that fell between the windows.
-    jf = (J[bind][..., None] + window).reshape(B, 2, -1) % M
+    jf = (J[bind][..., None] + window).reshape(B, cand.shape[1], -1) % M
     for sweep in range(2):
         pj = p[rows3, jf]
         if sweep == 0:
-            s, _, _ = _best_tangent(spline, orient, pj, tol, s, 2.0, 11)
+            s, _, _ = _best_tangent(spline, orient, pj, tol, s, 2.0, 21)
         s, _, _ = _best_tangent(spline, orient, pj, tol, s, 0.4, 11)
         s, k, _ = _best_tangent(spline, orient, pj, tol, s, 0.04, 5)
         pt, nn = spline.at(s, orient)

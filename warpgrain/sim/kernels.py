@@ -12,8 +12,8 @@ code and a one-shape scene never reads the per-grain type. Each kernel does one 
   consecutive boundary nodes with a bounding circle) outside b's bounding circle are skipped
   whole, then single nodes outside it, so only nodes near the other grain are ever sampled.
 - ``wall_forces``: one thread per grain against every half-plane wall.
-- ``integrate``: symplectic (semi-implicit) Euler for x, y, angle; global damping of touching
-  grains; clears the force accumulators; caches (cos, sin) of the new angle.
+- ``integrate``: symplectic (semi-implicit) Euler for x, y, angle; settling damping of slow
+  touching grains; clears the force accumulators; caches (cos, sin) of the new angle.
 - ``monitor``: reductions the host reads every few steps (max speed, displacement since the last
   neighbour-list build, energies, deepest overlap, NaNs, bounding box).
 
@@ -42,8 +42,8 @@ LEHMER_Q = 12
 `upow` hard-codes it."""
 
 # patch scratch rows: float fields ...
-PF_SW, PF_PX, PF_PY, PF_DMAX, PF_EXT, PF_SQ, PF_SQ1, PF_AX, PF_AY, PF_MX, PF_MY, PF_BQ, PF_BM = range(13)
-NPF = 13
+PF_PX, PF_PY, PF_DMAX, PF_EXT, PF_SQ, PF_SQ1, PF_AX, PF_AY, PF_MX, PF_MY, PF_BQ, PF_BM, PF_DX, PF_DY = range(14)
+NPF = 14
 # ... and int fields
 PI_CNT, PI_FIRST, PI_LAST = range(3)
 NPI = 3
@@ -135,6 +135,7 @@ def _base(dtype: str) -> SimpleNamespace:
         torque: wp.array(dtype=F),
         touching: wp.array(dtype=wp.int32),
         damp: F,
+        damp_speed: F,
         dt: F,
         pos_out: wp.array(dtype=P2),
         ang_out: wp.array(dtype=wp.float64),
@@ -146,9 +147,10 @@ def _base(dtype: str) -> SimpleNamespace:
         v = vel_in[i] + (force[i] * gr.inv_mass[i] + gravity) * dt
         w = omg_in[i] + torque[i] * gr.inv_inertia[i] * dt
         if touching[i] == 1:
-            # global damping of grains in contact, implicit: v / (1 + gamma dt), damp = 1 / (1 + gamma dt)
-            v = v * damp
-            w = w * damp
+            # settling damping of slow grains in contact, implicit: v / (1 + gamma dt) = v * damp
+            if wp.length(v) + wp.abs(w) * gr.radius[i] < damp_speed:
+                v = v * damp
+                w = w * damp
             touching[i] = 0
         step = v * dt
         pos_out[i] = pos_in[i] + P2(wp.float64(step[0]), wp.float64(step[1]))
@@ -451,6 +453,8 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
             f = old / new_max
             pf[p, s, PF_SQ] = pf[p, s, PF_SQ] * fq
             pf[p, s, PF_SQ1] = pf[p, s, PF_SQ1] * fq * f
+            pf[p, s, PF_PX] = pf[p, s, PF_PX] * fq
+            pf[p, s, PF_PY] = pf[p, s, PF_PY] * fq
             pf[p, s, PF_AX] = pf[p, s, PF_AX] * fq
             pf[p, s, PF_AY] = pf[p, s, PF_AY] * fq
             pf[p, s, PF_BQ] = pf[p, s, PF_BQ] * fq
@@ -464,15 +468,15 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
                r: V2, nw: V2):
         if d > pf[p, s, PF_DMAX]:
             pt_rescale(pf, p, s, d)
+            pf[p, s, PF_DX] = r[0]
+            pf[p, s, PF_DY] = r[1]
         u = d / pf[p, s, PF_DMAX]
         um, uq = upow(u)
         rn = cross(r, nw)
-        wd = w * d
         wq = w * uq
         wm = w * um
-        pf[p, s, PF_SW] = pf[p, s, PF_SW] + wd
-        pf[p, s, PF_PX] = pf[p, s, PF_PX] + wd * r[0]
-        pf[p, s, PF_PY] = pf[p, s, PF_PY] + wd * r[1]
+        pf[p, s, PF_PX] = pf[p, s, PF_PX] + wq * r[0]
+        pf[p, s, PF_PY] = pf[p, s, PF_PY] + wq * r[1]
         pf[p, s, PF_SQ] = pf[p, s, PF_SQ] + wq
         pf[p, s, PF_SQ1] = pf[p, s, PF_SQ1] + wq * u
         pf[p, s, PF_AX] = pf[p, s, PF_AX] + wq * nw[0]
@@ -489,16 +493,21 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
         # new reference centre = old one - dlt (r -> r + dlt)
         pf[p, s, PF_BQ] = pf[p, s, PF_BQ] + cross(dlt, V2(pf[p, s, PF_AX], pf[p, s, PF_AY]))
         pf[p, s, PF_BM] = pf[p, s, PF_BM] + cross(dlt, V2(pf[p, s, PF_MX], pf[p, s, PF_MY]))
-        pf[p, s, PF_PX] = pf[p, s, PF_PX] + dlt[0] * pf[p, s, PF_SW]
-        pf[p, s, PF_PY] = pf[p, s, PF_PY] + dlt[1] * pf[p, s, PF_SW]
+        pf[p, s, PF_PX] = pf[p, s, PF_PX] + dlt[0] * pf[p, s, PF_SQ]
+        pf[p, s, PF_PY] = pf[p, s, PF_PY] + dlt[1] * pf[p, s, PF_SQ]
+        pf[p, s, PF_DX] = pf[p, s, PF_DX] + dlt[0]
+        pf[p, s, PF_DY] = pf[p, s, PF_DY] + dlt[1]
 
     @wp.func
     def pt_merge(pf: wp.array3d(dtype=F), pn: wp.array3d(dtype=wp.int32), p: int, dst: int, src: int):
+        if pf[p, src, PF_DMAX] > pf[p, dst, PF_DMAX]:
+            pf[p, dst, PF_DX] = pf[p, src, PF_DX]
+            pf[p, dst, PF_DY] = pf[p, src, PF_DY]
         m = wp.max(pf[p, dst, PF_DMAX], pf[p, src, PF_DMAX])
         pt_rescale(pf, p, dst, m)
         pt_rescale(pf, p, src, m)
         for f in range(NPF):
-            if f != PF_DMAX and f != PF_EXT:
+            if f != PF_DMAX and f != PF_EXT and f != PF_DX and f != PF_DY:
                 pf[p, dst, f] = pf[p, dst, f] + pf[p, src, f]
         pf[p, dst, PF_EXT] = wp.max(pf[p, dst, PF_EXT], pf[p, src, PF_EXT])
         pn[p, dst, PI_CNT] = pn[p, dst, PI_CNT] + pn[p, src, PI_CNT]
@@ -516,7 +525,8 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
 
     @wp.func
     def pt_finish(pf: wp.array3d(dtype=F), p: int, s: int, xo: V2):
-        """(delta_q, delta_q / dmax, G, H, contact point (world)) of patch s with reference centre xo.
+        """(delta_q, delta_q / dmax, G, H, contact point, deepest node) of patch s with reference
+        centre xo (points in the kernel's frame).
 
         delta_q = sum w d^(Q+1) / sum w d^Q (order-Q Lehmer mean of the penetrations), G its
         gradient with respect to the position of the pair's first grain (the direction and
@@ -526,8 +536,9 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
         g = V2(FQ1 * pf[p, s, PF_AX] - FQ * rr * pf[p, s, PF_MX],
                FQ1 * pf[p, s, PF_AY] - FQ * rr * pf[p, s, PF_MY]) * inv
         h = (FQ1 * pf[p, s, PF_BQ] - FQ * rr * pf[p, s, PF_BM]) * inv
-        c = xo + V2(pf[p, s, PF_PX], pf[p, s, PF_PY]) / pf[p, s, PF_SW]
-        return rr * pf[p, s, PF_DMAX], rr, g, h, c
+        c = xo + V2(pf[p, s, PF_PX], pf[p, s, PF_PY]) * inv
+        xd = xo + V2(pf[p, s, PF_DX], pf[p, s, PF_DY])
+        return rr * pf[p, s, PF_DMAX], rr, g, h, c, xd
 
     @wp.func
     def patch_force(
@@ -537,7 +548,7 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
         G: V2,
         H: F,
         xo: V2,
-        c: V2,
+        xf: V2,
         xa: V2,
         xb: V2,
         va: V2,
@@ -553,8 +564,10 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
 
         Normal: U = k_n delta_q^2 / 2 with a dashpot on d(delta_q)/dt, so the node forces are
         (k_n delta_q + c rate) * gradient of delta_q; c = 2 zeta sqrt(m k) / (delta_q / dmax) keeps
-        the restitution at e_n whether one or many nodes carry the contact. Friction acts at the
-        contact point c with the Coulomb cap mu * k_n * delta_q * |G|."""
+        the restitution at e_n whether one or many nodes carry the contact. Friction (Coulomb cap
+        mu * k_n * delta_q * |G|) acts at xf, the patch's deepest node: a material point of the
+        surface, whose relative velocity is the true slip (zero when a disk rolls; a point between
+        nodes lies inside the surface and would see a spurious slip that a stiff k_s amplifies)."""
         # relative velocity field u(x) = v_a(x) - v_b(x) at the reference centre; spin difference
         uo = (va + perp(wa, xo - xa)) - (vb + perp(wb, xo - xb))
         rate = -(wp.dot(uo, G) + (wa - wb) * H)
@@ -565,8 +578,8 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
         tq_b = -mag * (H + cross(xo - xb, G))
         xi = ZERO
         if wp.static(FRICTION):
-            ra = c - xa
-            rb = c - xb
+            ra = xf - xa
+            rb = xf - xb
             vr = (va + perp(wa, ra)) - (vb + perp(wb, rb))
             gl = wp.length(G)
             t = V2(-G[1], G[0]) / gl
@@ -738,10 +751,10 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
         dlt = xj_ - xi_
         for s in range(NP, NP + n1):
             if pn[p, s, PI_CNT] > 0:
-                cs_ = dlt + V2(pf[p, s, PF_PX], pf[p, s, PF_PY]) / pf[p, s, PF_SW]
+                cs_ = dlt + V2(pf[p, s, PF_PX], pf[p, s, PF_PY]) / pf[p, s, PF_SQ]
                 for r in range(n0):
                     if pn[p, r, PI_CNT] > 0 and pn[p, s, PI_CNT] > 0:
-                        cr_ = V2(pf[p, r, PF_PX], pf[p, r, PF_PY]) / pf[p, r, PF_SW]
+                        cr_ = V2(pf[p, r, PF_PX], pf[p, r, PF_PY]) / pf[p, r, PF_SQ]
                         lim = pf[p, s, PF_EXT] + pf[p, r, PF_EXT]
                         dd = cs_ - cr_
                         if wp.dot(dd, dd) < lim * lim:
@@ -788,7 +801,7 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
             if valid:
                 valid = pn[p, s, PI_CNT] > 0
             if valid and m < NS:
-                dq, rr, G, H, cp = pt_finish(pf, p, s, xo)
+                dq, rr, G, H, cp, xd = pt_finish(pf, p, s, xo)
                 if wp.dot(G, G) > ZERO:
                     dmax = wp.max(dmax, pf[p, s, PF_DMAX])
                     elastic = elastic + HALF * law.k_n * dq * dq
@@ -801,7 +814,7 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
                         if best >= 0:
                             claimed = claimed | (1 << best)
                             xi_old = old_xi[best]
-                    f, ta_, tb_, xi_new = patch_force(law, dq, rr, G, H, xo, cp, xi_, xj_, vi, vj, wi, wj,
+                    f, ta_, tb_, xi_new = patch_force(law, dq, rr, G, H, xo, xd, xi_, xj_, vi, vj, wi, wj,
                                                       xi_old, m_eff, dt)
                     if wp.static(FRICTION):
                         h_xi[p, m] = xi_new
@@ -914,7 +927,7 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
             m = int(0)  # noqa: UP018 - a Warp dynamic variable, not a constant
             for sp in range(cur + 1):
                 if pn[i, sp, PI_CNT] > 0:
-                    dq, rr, G, H, cp = pt_finish(pf, i, sp, x)
+                    dq, rr, G, H, cp, xd = pt_finish(pf, i, sp, x)
                     if wp.dot(G, G) > ZERO:
                         dmax = wp.max(dmax, pf[i, sp, PF_DMAX])
                         elastic = elastic + HALF * law.k_n * dq * dq
@@ -927,7 +940,7 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool) -> SimpleNamesp
                             if best >= 0:
                                 claimed = claimed | (1 << best)
                                 xi_old = old_xi[best]
-                        f, ta_, tb_, xi_new = patch_force(law, dq, rr, G, H, x, cp, x, x, v, V2(), w, ZERO,
+                        f, ta_, tb_, xi_new = patch_force(law, dq, rr, G, H, x, xd, x, x, v, V2(), w, ZERO,
                                                           xi_old, m_eff, dt)
                         if wp.static(FRICTION):
                             w_xi[slot, m] = xi_new

@@ -4,12 +4,12 @@
 (time-step safety factor, rest and blow-up tolerances, neighbour-list skin). Presets:
 
 - ``"paper"``: Table 3 exactly (density 2650 kg/m^3, k_n = k_s = 1e11 kg/s^2, mu = 0.5,
-  e_n = 0.4, e_s = 0.5) with ``dt_factor`` 0.2.
+  e_n = 0.4, e_s = 0.5) with ``dt_factor`` 0.2 and the settling damping (``global_damping``,
+  below 0.1 m/s only), which Table 3 does not specify.
 - ``"fast"``: a *provisional guess*, to be replaced by the measured choice of the speed-vs-error
   benchmark (issue 6): the same friction and restitution, stiffness 100x lower (k = 1e9 kg/s^2;
   static overlaps in a 900-grain pile stay below ~0.5 % of a grain diameter), ``dt_factor`` 0.3
-  (each step ~15x longer than with ``"paper"``) and a global damping of 1/s on touching grains,
-  because at this stiffness the pile's slowest mode otherwise rings for tens of seconds.
+  (each step ~15x longer than with ``"paper"``), the same settling damping.
 """
 
 from __future__ import annotations
@@ -41,11 +41,16 @@ class Material:
     """Shear coefficient of restitution, in (0, 1]; sets the tangential dashpot."""
     gravity: float = 9.81
     """Gravitational acceleration, m/s^2, along -y."""
-    global_damping: float = 0.0
-    """Global viscous damping gamma, 1/s, of grains that touch something (v, omega decay as
-    exp(-gamma t); free flight is untouched). Contact dashpots damp the slow collective modes of a
-    tall pile only weakly (by the ratio of the mode's frequency to a contact's), so a pile rings
-    for a long time at low stiffness; LS-DEM codes use such a global damping to settle."""
+    global_damping: float = 1.0
+    """Settling damping gamma, 1/s: a grain that touches something and whose fastest boundary
+    point is slower than ``damping_speed`` has v and omega damped as exp(-gamma t). It only
+    shortens the ring-down once a packing has formed: impacts, avalanches and free flight (all
+    faster) are untouched. Without it a settled pile rings for tens of seconds (contact dashpots
+    damp its slowest, collective mode by only the ratio of that mode's frequency to a contact's),
+    and a disk of N nodes left on the floor rocks on its facets almost without loss. 0 turns it
+    off; LS-DEM codes use a global damping for the same reason."""
+    damping_speed: float = 0.1
+    """m/s, see ``global_damping`` (10x the default rest speed)."""
     dt_factor: float = 0.2
     """Automatic dt = dt_factor * sqrt(m_crit / max(k_n, k_s)) (see `Solver.stable_dt`).
     Symplectic Euler is stable up to dt_factor = 2 (undamped); 0.2 resolves a contact in >= 15 steps."""
@@ -71,7 +76,7 @@ class Material:
             value = getattr(self, key)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise UserError(f"material parameter {key} must be a positive finite number, got {value!r}")
-        for key in ("mu", "rest_speed", "skin", "gravity", "global_damping"):
+        for key in ("mu", "rest_speed", "skin", "gravity", "global_damping", "damping_speed"):
             value = getattr(self, key)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise UserError(f"material parameter {key} must be a finite number >= 0, got {value!r}")
@@ -112,7 +117,7 @@ def damping_ratio(e: float) -> float:
 
 PRESETS: dict[str, Material] = {
     "paper": Material(name="paper"),
-    "fast": Material(k_n=1e9, k_s=1e9, dt_factor=0.3, global_damping=1.0, name="fast"),
+    "fast": Material(k_n=1e9, k_s=1e9, dt_factor=0.3, name="fast"),
 }
 """Named presets; use `get_preset` to get one."""
 

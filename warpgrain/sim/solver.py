@@ -278,6 +278,7 @@ class Solver:
                 self._torque,
                 self._touching,
                 F(damp),
+                F(m.params.damping_speed),
                 F(dt),
                 s_out.positions,
                 s_out.angles,
