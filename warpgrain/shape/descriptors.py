@@ -488,7 +488,7 @@ def _inscribed(spline: _Spline, orient: np.ndarray, normals: np.ndarray) -> tupl
     # Fine 1: tangent points every 2 samples over +-si, against every sj-th point (all of the
     # boundary, so no constraining place is missed; the coarse spacing overestimates by its sagitta).
     pj = p[:, J]
-    s, k1, bind = _best_tangent(spline, orient, pj, tol, s, float(si), si + 1)
+    s, k1, bind = _best_tangent(spline, orient, pj, tol, s, float(si), 2 * si + 1)
     # All four go on: a peak narrower than fine 1's step (a circle touching three places, one of
     # them sharply curved) can rank low here and still be the largest.
     # Their centres are inscribed-circle candidates already (a plateau, e.g. between parallel

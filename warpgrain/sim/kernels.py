@@ -42,7 +42,8 @@ LEHMER_Q = 12
 `upow` hard-codes it."""
 
 # patch scratch rows: float fields ...
-PF_PX, PF_PY, PF_DMAX, PF_EXT, PF_SQ, PF_SQ1, PF_AX, PF_AY, PF_MX, PF_MY, PF_BQ, PF_BM, PF_DX, PF_DY = range(14)
+(PF_PX, PF_PY, PF_DMAX, PF_EXT, PF_SQ, PF_SQ1, PF_AX, PF_AY, PF_MX, PF_MY, PF_BQ, PF_BM, PF_DX,
+ PF_DY) = range(14)
 NPF = 14
 # ... and int fields
 PI_CNT, PI_FIRST, PI_LAST = range(3)

@@ -39,8 +39,9 @@ from warpgrain.sim.state import ContactState, State
 class SimulationUnstable(UserError):  # noqa: N818 - public name
     """The simulation blew up; no numbers from it should be used.
 
-    Attributes: ``step`` (int, steps into the run when detected), ``grain`` (int or None, the
-    grain index most concerned), ``cause`` (str), ``time`` (float, s).
+    Attributes: ``step`` (int, the state's step count `State.steps` when detected: checks run every
+    few steps), ``grain`` (int or None, the grain index most concerned), ``cause`` (str),
+    ``time`` (float, s, the state's time).
     """
 
     def __init__(self, step: int, grain: int | None, cause: str, time: float = float("nan")) -> None:
@@ -469,6 +470,7 @@ class Solver:
 
     def _sequence(self, state: State, twin: State, n_steps: int) -> _Sequence:
         cs = state.contacts
+        self._patch_scratch(cs.pair_i[cs.active].shape[0])  # allocate before any capture
         owner = (id(state), id(twin), id(cs))
         if owner != self._seq_owner:
             self._seqs.clear()
@@ -637,7 +639,7 @@ class Solver:
             done += n_steps
             state.steps += n_steps
             state.time += n_steps * self.dt
-            self._check(st, state, e0, e_scale, done)
+            self._check(st, state, e0, e_scale, state.steps)
             if until_rest:
                 if st[kn.STAT_VMAX] < p.rest_speed:
                     rest_acc = 0 if rest_acc < 0 else rest_acc + n_steps
