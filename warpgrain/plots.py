@@ -178,12 +178,14 @@ def plot_rve_fluctuation(
     d_rve: float = 50.0,
     box_width: float | None = None,
     title: str = "",
+    marks: dict[str, float] | None = None,
 ) -> Path:
     """The paper's Fig. 9b: |Zbar_i - Z_i| against RVE diameter D (m), one line per pour.
 
     ``diameters`` (k,) m; ``curves``: pour index -> fluctuation (k,) (NaN where undefined);
-    ``d_rve``: the chosen RVE diameter, marked; ``box_width``: m, marks where the circle reaches
-    the side walls. Returns the PNG path.
+    ``d_rve``: the chosen RVE diameter, marked; ``box_width``: m, marked where the circle spans
+    the box; ``marks``: more labelled diameters (m), e.g. where the circle reaches the floor.
+    Marks beyond the last diameter are left out. Returns the PNG path.
     """
     import matplotlib.pyplot as plt
     import numpy as np
@@ -195,9 +197,14 @@ def plot_rve_fluctuation(
         ax.plot(d, np.asarray(fl, dtype=float), lw=1.0, color=cmap(i % 10), label=f"pour {k}")
     ax.axvline(d_rve, color="tab:blue", ls="--", lw=1.0)
     ax.text(d_rve, 0.98, f" D = {d_rve:g} m (RVE)", transform=ax.get_xaxis_transform(), va="top", fontsize=8)
+    extra = dict(marks or {})
     if box_width is not None:
-        ax.axvline(box_width, color="0.4", ls=":", lw=1.0)
-        ax.text(box_width, 0.98, " box width", transform=ax.get_xaxis_transform(), va="top", fontsize=8,
+        extra["box width"] = float(box_width)
+    for j, (label, value) in enumerate(sorted(extra.items(), key=lambda kv: kv[1])):
+        if value > d.max():
+            continue
+        ax.axvline(value, color="0.4", ls=":", lw=1.0)
+        ax.text(value, 0.90 - 0.07 * j, f" {label}", transform=ax.get_xaxis_transform(), va="top", fontsize=7,
                 color="0.3")
     ax.set_xlabel("RVE diameter D (m)")
     ax.set_ylabel(r"$|\overline{Z_i} - Z_i|$")
@@ -241,8 +248,8 @@ def plot_ellipses(
     ax.plot([0.5, 1.0], [0.88, 0.88], color="tab:orange", lw=6, alpha=0.35, solid_capstyle="butt",
             label="paper: plateau about 0.88 (A >= 0.5)")
     ax.axvspan(0.25, 0.5, color="tab:orange", alpha=0.08, label="paper: phi declines below A = 0.5")
-    ax.plot([1.0], [0.895], marker="v", color="tab:orange", ms=8, ls="none",
-            label="paper: circles crystallise, just under 0.9069")
+    ax.plot([1.0], [0.9], marker="v", color="tab:orange", ms=8, ls="none",
+            label="paper: circles crystallise, phi slightly below 0.9")
     if runs:
         ra, rp = np.asarray(runs, dtype=float).T
         ax.plot(ra, rp, "o", ms=3, color="tab:blue", alpha=0.35, label="this work: each pour")

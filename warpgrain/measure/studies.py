@@ -151,11 +151,15 @@ def rve_outputs(
     files = sorted((out / "runs").glob("run_*.npz"))
     if runs is not None:
         files = files[:runs]
-    rows, curves, meta = [], {}, []
+    rows, curves, meta, reach = [], {}, [], []
     for f in files:
         k = int(f.stem.split("_")[1])
         with np.load(f) as d:
             z, counts = z_against_diameter(d["positions"], d["pairs"], diam)
+            pos = d["positions"]
+        # Where the circle about the mean centroid first leaves the pile (floor or free surface).
+        cy = float(pos[:, 1].mean())
+        reach.append(2.0 * min(cy, float(pos[:, 1].max()) - cy))
         fl = z_fluctuation(z)
         curves[k] = fl
         rows += [
@@ -169,10 +173,17 @@ def rve_outputs(
     settings = meta[0].get("settings", {})
     box = meta[0].get("box")
     title = (
-        f"{len(files)} pours of {settings.get('n')} grains ({settings.get('shapes')}), "
+        f"{len(files)} pour(s) of {settings.get('n')} grains ({settings.get('shapes')}), "
         f"preset {settings.get('preset')}"
     )
-    plot_rve_fluctuation(diam, curves, out / "rve.png", box_width=box[0] if box else None, title=title)
+    plot_rve_fluctuation(
+        diam,
+        curves,
+        out / "rve.png",
+        box_width=box[0] if box else None,
+        title=title,
+        marks={"circle reaches floor / free surface": float(np.mean(reach))},
+    )
     stacked = np.vstack(list(curves.values()))
     settled = diam >= 50.0
     summary = {
@@ -182,6 +193,7 @@ def rve_outputs(
         "png": str(out / "rve.png"),
         "fluctuation_mean_D_ge_50": float(np.nanmean(stacked[:, settled])) if settled.any() else None,
         "fluctuation_mean_D_lt_20": float(np.nanmean(stacked[:, diam < 20.0])),
+        "d_circle_leaves_pile_m": float(np.mean(reach)),
         "phi": [m["phi"] for m in meta],
         "Z": [m["Z"] for m in meta],
         "at_rest": [m["at_rest"] for m in meta],
@@ -309,7 +321,12 @@ def ellipse_outputs(out: str | os.PathLike) -> dict[str, Any]:
     _write_csv_atomic(out / "ellipses.csv", cols, [[t[c] for c in cols] for t in table])
     s = runs[0]["settings"]
     most = max(t["n_runs"] for t in table)
-    title = f"frictionless ellipses, {s['n']} grains, preset {s['preset']}, up to {most} pours per A"
+    box = s.get("box") or [108.0, 402.0]
+    title = (
+        f"frictionless ellipses: {s['n']} grains, box {box[0]:g} x {box[1]:g} m, "
+        f"RVE D = {s.get('rve_diameter', 50):g} m,\n"
+        f"preset {s['preset']}, t_max {s.get('t_max', 60):g} s, {most} pour(s) per A"
+    )
     plot_ellipses(
         [t["A"] for t in table],
         [t["phi_mean"] for t in table],
