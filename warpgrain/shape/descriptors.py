@@ -509,7 +509,7 @@ def _inscribed(spline: _Spline, orient: np.ndarray, normals: np.ndarray) -> tupl
     for sweep in range(2):
         pj = p[rows3, jf]
         if sweep == 0:
-            s, _, _ = _best_tangent(spline, orient, pj, tol, s, 2.0, 21)
+            s, _, _ = _best_tangent(spline, orient, pj, tol, s, 2.0, 11)
         s, _, _ = _best_tangent(spline, orient, pj, tol, s, 0.4, 11)
         s, k, _ = _best_tangent(spline, orient, pj, tol, s, 0.04, 5)
         pt, nn = spline.at(s, orient)
