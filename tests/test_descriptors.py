@@ -194,8 +194,10 @@ def test_batch_is_invariant_to_winding_and_translation():
     np.testing.assert_array_equal(a["n_corners"], b["n_corners"])
 
 
-def test_batch_inscribed_radius_matches_shapely():
-    curves = batch_spline(ga_like_control_points(200, 8, sigma=2.5), 500)
+@pytest.mark.parametrize("seed,sigma,k", [(8, 2.5, 8), (23, 2.0, 16)])
+def test_batch_inscribed_radius_matches_shapely(seed, sigma, k):
+    # 16 wiggly control points make many lobes and narrow three-contact peaks: the hard case.
+    curves = batch_spline(ga_like_control_points(200, seed, sigma=sigma, k=k), 500)
     r, centre = batch_inscribed_radius(curves)
     errs = []
     for k in range(len(curves)):

@@ -49,7 +49,7 @@ p_j has curvature max_j 2 n.(p_j - p) / |p_j - p|^2, and r_max is the largest su
 boundary. A coarse pass (every M/50-th tangent point against every M/125-th point) scores each gap
 between coarse tangent points, including the narrow peak where the binding point jumps (a circle
 touching three places); the four best gaps are searched with tangent points moving along the spline
-(steps of 2 samples against the coarse points, then 2/5, 2/25 and 1/50 samples against
+(steps of 1 sample against the coarse points, then 2/5, 2/25 and 1/50 samples against
 full-resolution windows about the binding points), and the radius is the exact distance from the
 centre found to the polygon, so it is a true inscribed circle. Measured against
 shapely.maximum_inscribed_circle on thousands of random GA-like curves: never more than 1e-3 below
@@ -485,7 +485,7 @@ def _inscribed(spline: _Spline, orient: np.ndarray, normals: np.ndarray) -> tupl
     pos = np.where(np.arange(4) < 3, np.take_along_axis(at, cand, axis=1), 0.5)
     s = (I[cand] + si * pos).astype(np.float64)
     rows3 = np.arange(B)[:, None, None]
-    # Fine 1: tangent points every 2 samples over +-si, against every sj-th point (all of the
+    # Fine 1: tangent points every sample over +-si, against every sj-th point (all of the
     # boundary, so no constraining place is missed; the coarse spacing overestimates by its sagitta).
     pj = p[:, J]
     s, k1, bind = _best_tangent(spline, orient, pj, tol, s, float(si), 2 * si + 1)
