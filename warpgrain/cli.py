@@ -43,7 +43,9 @@ def _version(value: bool) -> None:
 
 @app.callback()
 def _root(
-    version: bool = typer.Option(False, "--version", callback=_version, is_eager=True, help="Print the version."),
+    version: bool = typer.Option(
+        False, "--version", callback=_version, is_eager=True, help="Print the version."
+    ),
 ) -> None:
     """warpgrain: 2D granular packings from grain shape."""
 
@@ -62,7 +64,9 @@ def require_file(path: Path, what: str) -> Path:
 
 # =============================================================================== shape: describe
 @app.command()
-def describe(poly: Path = typer.Argument(..., help="Polygon CSV: one x,y vertex per line, counter-clockwise.")) -> None:
+def describe(
+    poly: Path = typer.Argument(..., help="Polygon CSV: one x,y vertex per line, counter-clockwise."),
+) -> None:
     """Print R, C, A, area, r_max and n_corners of a polygon as JSON.
 
     Then min_corner_ratio (sharpest corner's r/r_max), n_sharp (corners below 0.08) and perimeter.
