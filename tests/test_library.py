@@ -21,6 +21,7 @@ from warpgrain.clone.library import (
     feasible_grid_points,
     library_summary,
     nearest_grid_point,
+    stored_feasible_points,
     task_seed,
 )
 from warpgrain.errors import UserError
@@ -187,6 +188,7 @@ def test_training_set_skips_targets_outside_the_feasible_grid_points(tmp_path, f
         assert (nearest_grid_point(r.target) in feasible) == (r.status != "skipped")
     with pytest.raises(UserError, match="feasible_points"):
         build_training_library(path, n=1, workers=1, params=CloneParams(max_generations=40), feasible=None)
+    assert stored_feasible_points(path) == feasible  # what a resumed CLI build reuses
 
 
 def test_nearest_grid_point():

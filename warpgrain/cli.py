@@ -150,11 +150,14 @@ def library_build(
 
     n_workers = None if workers <= 0 else workers
     if training > 0:
-        from warpgrain.clone.library import feasible_grid_points
+        from warpgrain.clone.library import feasible_grid_points, stored_feasible_points
 
         feasible = None
         if feasible_from is not None:
-            feasible = feasible_grid_points(require_file(feasible_from, "grid library"))
+            stored = stored_feasible_points(out)
+            # Resuming: keep the set the build started with (the grid library may have grown since).
+            feasible = stored if stored is not None else feasible_grid_points(
+                require_file(feasible_from, "grid library"))
         summary = build_training_library(out, n=training, workers=n_workers, seed=1 if seed < 0 else seed,
                                          attempts=attempts, params=params, feasible=feasible,
                                          progress=progress)

@@ -155,6 +155,16 @@ def feasible_grid_points(path: str | os.PathLike) -> list[int]:
         return sorted(p for (p,) in rows)
 
 
+def stored_feasible_points(path: str | os.PathLike) -> list[int] | None:
+    """The ``feasible_points`` a training library at ``path`` was started with (None if the file
+    does not exist yet or was built without them)."""
+    if not Path(path).is_file():
+        return None
+    with LibraryStore(path) as store:
+        value = store.meta.get("feasible_points")
+    return None if value is None else [int(p) for p in value]
+
+
 def task_seed(base_seed: int, point: int, realisation: int, attempt: int) -> int:
     """Seed (63-bit int) of one GA run, independent of scheduling and of other tasks."""
     ss = np.random.SeedSequence([int(base_seed), int(point), int(realisation), int(attempt)])
