@@ -145,8 +145,8 @@ def test_stable_dt_formula():
 
 def test_settling_damping_stops_a_disk_rocking_on_its_facets():
     """At Table 3's stiffness a 100-node disk is a 100-gon: set rolling slowly on the floor it
-    rocks on a facet with hardly any loss. The settling damping (slow touching grains only)
-    brings it to rest; without it, it is still rocking."""
+    rocks on a facet with hardly any loss. The global damping of touching grains brings it to
+    rest; without it, it is still rocking."""
     g = disk_grain(1.0).scaled_to_area(6.0)
     r = g.bounding_radius
     out = {}

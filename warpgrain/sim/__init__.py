@@ -32,9 +32,9 @@ Public API (other modules code against this; extend, don't break)::
     state.time (s), state.steps
 
 Material fields (`warpgrain.sim.presets`): density kg/m^3; k_n, k_s kg/s^2 (N/m per m depth);
-mu; e_n, e_s; gravity m/s^2; global_damping 1/s; dt_factor; rest_speed m/s; rest_time s;
-check_every steps; overlap_tol, energy_tol (blow-up); skin; name. Presets "paper" (Table 3) and
-"fast" (provisional, see presets.py); `get_preset(name)`; `PRESETS`.
+mu; e_n, e_s; gravity m/s^2; global_damping 1/s; damping_speed m/s; dt_factor; rest_speed m/s;
+rest_time s; check_every steps; overlap_tol, energy_tol (blow-up); skin; name. Presets "paper"
+(Table 3) and "fast" (provisional, see presets.py); `get_preset(name)`; `PRESETS`.
 
 Other scenes (`warpgrain.sim.scenes`): ``scene`` (anything), ``drop``, ``incline``,
 ``disk_grain``, ``rectangle_grain``, ``c_grain``.
@@ -66,12 +66,14 @@ a contact is exactly the linear spring-dashpot whose restitution is e_n and whos
 pi / (omega_0 sqrt(1 - zeta^2)) (a few % longer when many nodes share a curved contact).
 
 Tangential: a spring xi along the tangent with history (carried from step to step by matching
-patches by their contact point in the first grain's body frame; up to 4 patches per pair, e.g.
-non-convex grains touching at several places), F_t = -k_s xi - c_s v_t at the contact point
-(the penetration-weighted mean node position), c_s from e_s as c_n from e_n, capped by Coulomb at
-mu times the *elastic* normal force k_n delta_q |grad delta_q|: the dashpot's impulse over a
-contact integrates to zero, so in gross sliding the tangential impulse is exactly mu times the
-normal impulse. When sliding, xi is reset so spring plus dashpot equal the cap.
+patches by their contact point, the d^Q-weighted mean node position, in the first grain's body
+frame; up to 8 patches per pair, e.g. non-convex grains touching at several places; kept through
+neighbour-list rebuilds), F_t = -k_s xi - c_s v_t, c_s from e_s as c_n from e_n, capped by
+Coulomb at mu times the *elastic* normal force k_n delta_q |grad delta_q|: the dashpot's impulse
+over a contact integrates to zero, so in gross sliding the tangential impulse is exactly mu times
+the normal impulse. When sliding, xi is reset so spring plus dashpot equal the cap. The slip
+velocity v_t and the friction force are taken at the patch's deepest node, a material point of
+the surface (a disk rolling on its nodes has no slip there).
 
 Why not the alternatives: the paper's per-node forces make the contact stiffness proportional to
 the number of nodes in contact, which grows with node density, overlap and orientation, so
@@ -84,13 +86,13 @@ restitution and friction at 1x, 2x and 4x nodes (within 5 %).
 
 Walls: the paper's box (floor y = 0, sides x = 0 and x = width, open top) and any half-plane
 (`HalfPlane`, e.g. `HalfPlane.incline(theta)`), with the same law. Gravity -y. Integrator:
-symplectic (semi-implicit) Euler, with an optional global damping of touching grains
-(`Material.global_damping`; 0 in "paper", 1/s in "fast"). Time step (automatic:
-dt_factor * sqrt(m_crit / k)), stopping rules (at rest: the fastest boundary point slower than
-`Material.rest_speed` for `Material.rest_time`) and blow-up detection: see `warpgrain.sim.solver`.
-Accuracy of the time step: the restitution of a contact resolved in n steps is off by ~1/n and an
-elastic collision's energy by ~(pi/n)^2 (dt_factor 0.2 gives n >= 15; verification tests use
-finer steps).
+symplectic (semi-implicit) Euler, with a global damping of touching grains
+(`Material.global_damping`, 1/s in both presets, 0 turns it off) so that piles come to rest.
+Time step (automatic: dt_factor * sqrt(m_crit / k)), stopping rules (at rest: the fastest
+boundary point slower than `Material.rest_speed` for `Material.rest_time`) and blow-up
+detection: see `warpgrain.sim.solver`. Accuracy of the time step: the restitution of a contact
+resolved in n steps is off by ~1/n and an elastic collision's energy by ~(pi/n)^2 (dt_factor
+0.2 gives n >= 15; verification tests use finer steps).
 
 Precision: float32 arithmetic by default (float64 selectable with dtype="float64"), but absolute
 positions and angles are always float64 (`State.positions` is vec2d): a k_n = 1e11 overlap of

@@ -12,8 +12,8 @@ code and a one-shape scene never reads the per-grain type. Each kernel does one 
   consecutive boundary nodes with a bounding circle) outside b's bounding circle are skipped
   whole, then single nodes outside it, so only nodes near the other grain are ever sampled.
 - ``wall_forces``: one thread per grain against every half-plane wall.
-- ``integrate``: symplectic (semi-implicit) Euler for x, y, angle; settling damping of slow
-  touching grains; clears the force accumulators; caches (cos, sin) of the new angle.
+- ``integrate``: symplectic (semi-implicit) Euler for x, y, angle; global damping of touching
+  grains; clears the force accumulators; caches (cos, sin) of the new angle.
 - ``monitor``: reductions the host reads every few steps (max speed, displacement since the last
   neighbour-list build, energies, deepest overlap, NaNs, bounding box).
 
@@ -148,7 +148,7 @@ def _base(dtype: str) -> SimpleNamespace:
         v = vel_in[i] + (force[i] * gr.inv_mass[i] + gravity) * dt
         w = omg_in[i] + torque[i] * gr.inv_inertia[i] * dt
         if touching[i] == 1:
-            # settling damping of slow grains in contact, implicit: v / (1 + gamma dt) = v * damp
+            # global damping of (slow enough) grains in contact, implicit: v / (1 + gamma dt) = v * damp
             if wp.length(v) + wp.abs(w) * gr.radius[i] < damp_speed:
                 v = v * damp
                 w = w * damp

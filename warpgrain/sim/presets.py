@@ -4,12 +4,13 @@
 (time-step safety factor, rest and blow-up tolerances, neighbour-list skin). Presets:
 
 - ``"paper"``: Table 3 exactly (density 2650 kg/m^3, k_n = k_s = 1e11 kg/s^2, mu = 0.5,
-  e_n = 0.4, e_s = 0.5) with ``dt_factor`` 0.2 and the settling damping (``global_damping``,
-  below 0.1 m/s only), which Table 3 does not specify.
+  e_n = 0.4, e_s = 0.5) with ``dt_factor`` 0.2 and a global damping of touching grains of 1/s
+  (``global_damping``; Table 3 does not specify one), so that a pile comes to rest.
 - ``"fast"``: a *provisional guess*, to be replaced by the measured choice of the speed-vs-error
   benchmark (issue 6): the same friction and restitution, stiffness 100x lower (k = 1e9 kg/s^2;
   static overlaps in a 900-grain pile stay below ~0.5 % of a grain diameter), ``dt_factor`` 0.3
-  (each step ~15x longer than with ``"paper"``), the same settling damping.
+  (each step ~15x longer than with ``"paper"``), the same global damping (so that the two
+  presets differ only in stiffness and time step).
 """
 
 from __future__ import annotations
@@ -42,15 +43,15 @@ class Material:
     gravity: float = 9.81
     """Gravitational acceleration, m/s^2, along -y."""
     global_damping: float = 1.0
-    """Settling damping gamma, 1/s: a grain that touches something and whose fastest boundary
-    point is slower than ``damping_speed`` has v and omega damped as exp(-gamma t). It only
-    shortens the ring-down once a packing has formed: impacts, avalanches and free flight (all
-    faster) are untouched. Without it a settled pile rings for tens of seconds (contact dashpots
-    damp its slowest, collective mode by only the ratio of that mode's frequency to a contact's),
-    and a disk of N nodes left on the floor rocks on its facets almost without loss. 0 turns it
-    off; LS-DEM codes use a global damping for the same reason."""
-    damping_speed: float = 0.1
-    """m/s, see ``global_damping`` (10x the default rest speed)."""
+    """Global damping gamma, 1/s, of grains that touch something: their v and omega decay as
+    exp(-gamma t) (free flight is untouched). Contact dashpots damp a settled pile's slowest,
+    collective modes only weakly (by the ratio of the mode's frequency to a contact's), and a disk
+    of N nodes left on the floor rocks on its facets almost without loss, so without it a pile
+    rings for tens of seconds; LS-DEM codes use a global damping for the same reason. Its effect
+    on a collision is gamma times the contact time (< 1 %). 0 turns it off."""
+    damping_speed: float = math.inf
+    """m/s: apply ``global_damping`` only to grains whose fastest boundary point is slower than
+    this (e.g. 0.1 to touch nothing but the final ring-down); default: every touching grain."""
     dt_factor: float = 0.2
     """Automatic dt = dt_factor * sqrt(m_crit / max(k_n, k_s)) (see `Solver.stable_dt`).
     Symplectic Euler is stable up to dt_factor = 2 (undamped); 0.2 resolves a contact in >= 15 steps."""
@@ -78,7 +79,9 @@ class Material:
                 raise UserError(f"material parameter {key} must be a positive finite number, got {value!r}")
         for key in ("mu", "rest_speed", "skin", "gravity", "global_damping", "damping_speed"):
             value = getattr(self, key)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+            number = isinstance(value, (int, float))
+            finite = number and (math.isfinite(value) or (key == "damping_speed" and value == math.inf))
+            if not (finite and value >= 0):
                 raise UserError(f"material parameter {key} must be a finite number >= 0, got {value!r}")
         for key in ("e_n", "e_s"):
             value = getattr(self, key)
