@@ -23,6 +23,7 @@ from warpgrain.clone.library import (
     nearest_grid_point,
     stored_feasible_points,
     task_seed,
+    verify_library,
 )
 from warpgrain.errors import UserError
 from warpgrain.shape.descriptors import describe
@@ -195,6 +196,48 @@ def test_nearest_grid_point():
     assert nearest_grid_point((0.2, 0.7, 0.2)) == 0
     assert nearest_grid_point((0.96, 0.99, 0.96)) == len(GRID) - 1
     assert GRID[nearest_grid_point((0.54, 0.86, 0.26))] == (0.5, 0.9, 0.3)
+
+
+def test_verify_finds_and_fixes_rows_from_other_shape_code(full_build, tmp_path):
+    import shutil
+
+    path = tmp_path / "stale.sqlite"
+    shutil.copy(full_build[0], path)
+    assert verify_library(path)["max_descriptor_change"] < 1e-12  # fresh build: nothing to fix
+    a, b = EASY_PTS
+    with sqlite3.connect(path) as db:
+        # Stale descriptors on one row; another row's grain replaced by a grain of another target.
+        db.execute("UPDATE grains SET R = R + 0.1 WHERE point = ? AND realisation = 0", (a,))
+        sql = "SELECT control_points FROM grains WHERE point = ? AND realisation = 0"
+        cp = db.execute(sql, (b,)).fetchone()[0]
+        db.execute("UPDATE grains SET control_points = ? WHERE point = ? AND realisation = 1", (cp, a))
+    rep = verify_library(path)
+    assert rep["max_descriptor_change"] > 0.09 and rep["no_longer_converged"] == 1 and not rep["fixed"]
+    assert len(_rows(path)) == 6  # a dry run changes nothing
+    rep = verify_library(path, fix=True)
+    assert rep["fixed"] and rep["no_longer_converged"] == 1
+    rows = {(r[0], r[1]): r for r in _rows(path)}
+    assert (a, 1) not in rows  # deleted: the next build re-runs it
+    good = {(r[0], r[1]): r for r in _rows(full_build[0])}
+    assert rows[(a, 0)][4] == good[(a, 0)][4]  # R restored to describe() of the stored grain
+    assert verify_library(path)["max_descriptor_change"] < 1e-12
+    build_grid_library(path, realisations=2, workers=1, probe=1, params=FAST, points=EASY_PTS + [HOLE_PT])
+    assert _rows(path) == _rows(full_build[0])
+
+
+def test_build_records_the_code_fingerprint(full_build, tmp_path, monkeypatch):
+    import shutil
+
+    import warpgrain.clone.library as lib
+
+    path = tmp_path / "fp.sqlite"
+    shutil.copy(full_build[0], path)
+    assert LibraryStore(path).meta["code"] == lib.code_fingerprint()
+    monkeypatch.setattr(lib, "code_fingerprint", lambda: "other-code")
+    summary = build_grid_library(path, realisations=2, workers=1, probe=1, params=FAST,
+                                 points=EASY_PTS + [HOLE_PT])
+    assert summary["code_changed"] is True
+    assert LibraryStore(path).meta["code"] == "other-code"
 
 
 def test_missing_or_foreign_file_is_a_user_error(tmp_path):

@@ -126,8 +126,9 @@ def library_build(
 ) -> None:
     """Build the (R, C, A)-grid shape library (or, with --training N, a VAE training set).
 
-    Resumable: rerun the same command after an interruption and it continues where it stopped; each
-    finished grain is committed on its own. Prints the library summary as JSON at the end."""
+    Resumable: rerun the same command after an interruption (Ctrl-C, or `kill -TERM PID` for a
+    background build) and it continues where it stopped; each finished grain is committed on its
+    own. Prints the library summary as JSON at the end."""
     import time as _time
 
     from warpgrain.clone import CloneParams
@@ -166,6 +167,10 @@ def library_build(
                                      seed=0 if seed < 0 else seed, attempts=attempts, probe=probe,
                                      params=params, points=_parse_points(points), progress=progress)
     summary["wall_s_this_run"] = _time.perf_counter() - t0
+    if summary.get("code_changed"):
+        typer.echo(f"warning: {out} was started under other GA/shape code; its older rows may differ from "
+                   f"describe() now: run `warpgrain library verify {out} --fix`, then this build again",
+                   err=True)
     print_json(summary)
 
 
@@ -190,6 +195,20 @@ def library_info(path: Path = typer.Argument(..., help="Library file.")) -> None
 
     require_file(path, "library")
     print_json(library_summary(path))
+
+
+@library_app.command("verify")
+def library_verify(
+    path: Path = typer.Argument(..., help="Library file."),
+    fix: bool = typer.Option(False, "--fix", help="Update the rows to the current shape code; delete "
+                             "rows that no longer converge so that `library build` re-runs them."),
+) -> None:
+    """Recompute every stored grain's R, C, A and cost with the current shape code (JSON report).
+    Stop a running build of the file before --fix."""
+    from warpgrain.clone.library import verify_library
+
+    require_file(path, "library")
+    print_json(verify_library(path, fix=fix))
 
 
 @plot_app.command("gallery")

@@ -12,7 +12,9 @@ Table ``meta`` (``key TEXT PRIMARY KEY, value TEXT``), values JSON-encoded:
 - ``attempts``: GA runs (different seeds) tried per task before it counts as failed;
 - ``probe``: kind "grid": a grid point whose first ``probe`` realisations all failed is a hole and
   its other realisations are not tried (rows with status "skipped");
-- ``n_boundary``: boundary samples per grain (128).
+- ``n_boundary``: boundary samples per grain (128);
+- ``code``: `code_fingerprint` of the GA and shape source of the last build run (a change means
+  the rows may come from two versions of the descriptors: ``warpgrain library verify --fix``).
 
 Table ``grains``, one row per task, i.e. per (grid point, realisation) for kind "grid" and per
 sample index (realisation 0) for kind "training"; primary key ``(point, realisation)``:
@@ -292,6 +294,31 @@ class LibraryStore:
 
 
 # ============================================================================ building
+def code_fingerprint() -> str:
+    """Short hash of the source that decides a grain and its descriptors (the GA, descriptors,
+    validity, Grain). A library resumed under a different fingerprint may mix results of two codes;
+    `verify_library` brings its rows to the current one."""
+    import hashlib
+    import importlib
+
+    h = hashlib.sha256()
+    for name in ("warpgrain.clone.ga", "warpgrain.shape.descriptors", "warpgrain.shape.validity",
+                 "warpgrain.shape.grain"):
+        mod = importlib.import_module(name)
+        with open(mod.__file__, "rb") as f:  # type: ignore[arg-type]
+            h.update(f.read())
+    return h.hexdigest()[:16]
+
+
+def _note_code(store: LibraryStore) -> bool:
+    """Record the current `code_fingerprint` in meta; True if the file was started under another."""
+    old = store.meta.get("code")
+    new = code_fingerprint()
+    with store.db:
+        store.db.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", ("code", json.dumps(new)))
+    return old is not None and old != new
+
+
 def _params_meta(params: CloneParams) -> dict[str, Any]:
     return params.to_dict()
 
@@ -388,6 +415,7 @@ def build_grid_library(
              "grid": {"R": GRID_R, "C": GRID_C, "A": GRID_A}, "realisations": int(realisations)},
             extendable=("realisations",),
         )
+        code_changed = _note_code(store)
         budget = [max_tasks]
 
         def take() -> bool:
@@ -428,7 +456,7 @@ def build_grid_library(
             _execute(store, counted(todo), workers, progress)
             if take():
                 break
-        return library_summary(store)
+        return {**library_summary(store), "code_changed": code_changed}
 
 
 def build_training_library(
@@ -464,6 +492,7 @@ def build_training_library(
             extendable=("n_target",),
         )
         allowed_set = None if allowed is None else set(allowed)
+        code_changed = _note_code(store)
         done = store.done()
         converged = [store.count("converged")]
         budget = [max_tasks]
@@ -493,7 +522,7 @@ def build_training_library(
 
         # Submit only while the converged count plus runs in flight can still fall short of n.
         _execute(store, tasks(), workers, on_row, stop=lambda in_flight: converged[0] + in_flight >= n)
-        return library_summary(store)
+        return {**library_summary(store), "code_changed": code_changed}
 
 
 # ============================================================================ reading
@@ -537,6 +566,67 @@ def record_to_grain(record: LibraryRecord, area: float = 6.0) -> Grain:
             "A": record.A, "cost": record.cost, "converged": record.converged,
             "control_points_ga": record.control_points.tolist(), "source": "warpgrain.clone.library"}
     return grain_from_control_points(record.control_points, params, area=area, meta=meta)
+
+
+def verify_library(path: str | os.PathLike, fix: bool = False) -> dict[str, Any]:
+    """Recompute every stored grain's descriptors and cost with the current shape code.
+
+    A library built while `warpgrain.shape.descriptors` was different stores R, C, A (and
+    converged / failed) of that code; this finds the rows whose ``describe()`` has changed. With
+    ``fix``: rows are updated to the current values; a row that no longer meets the tolerance is
+    deleted so that a resumed build re-runs its task (same seed, current code); a row that now
+    meets it becomes "converged"; "skipped" rows of a grid point that is no longer a hole are
+    deleted so that they are run. All in one transaction. Stop any running build of the file first.
+    Returns counts and the largest changes (JSON-ready).
+    """
+    from warpgrain.clone.ga import grain_costs
+
+    with LibraryStore(path) as store:
+        meta = store.meta
+        if meta.get("format") != FORMAT:
+            raise UserError(f"{path} is not a warpgrain library")
+        params = CloneParams.from_dict(meta["params"])
+        store.db.row_factory = sqlite3.Row
+        rows = store.db.execute("SELECT * FROM grains WHERE control_points IS NOT NULL").fetchall()
+        changes, deleted, promoted, updates = [], [], [], []
+        for row in rows:
+            rec = _decode(row, int(params.n_spline))
+            grain = record_to_grain(rec, area=params.grain_area)
+            desc, terms = grain_costs(grain, rec.target, params)
+            cost = float(terms.cost[0])
+            ok = cost < params.tolerance
+            changes.append(max(abs(desc[k] - getattr(rec, k)) for k in "RCA"))
+            key = (rec.point, rec.realisation)
+            if rec.converged and not ok:
+                deleted.append(key)
+            elif not rec.converged and ok:
+                promoted.append(key)
+            updates.append((desc["R"], desc["C"], desc["A"], cost, "converged" if ok else "failed", *key))
+        removed_skips = 0
+        if fix:
+            with store.db:
+                store.db.executemany(
+                    "UPDATE grains SET R = ?, C = ?, A = ?, cost = ?, status = ? "
+                    "WHERE point = ? AND realisation = ?", updates)
+                store.db.executemany("DELETE FROM grains WHERE point = ? AND realisation = ?", deleted)
+                if meta.get("kind") == "grid":
+                    filled = {p for (p,) in store.db.execute(
+                        "SELECT DISTINCT point FROM grains WHERE status = 'converged'")}
+                    for p in filled:
+                        cur = store.db.execute(
+                            "DELETE FROM grains WHERE point = ? AND status = 'skipped'", (p,))
+                        removed_skips += cur.rowcount
+        ch = np.array(changes) if changes else np.zeros(0)
+        return {
+            "path": str(path),
+            "grains_checked": len(rows),
+            "max_descriptor_change": float(ch.max()) if len(ch) else 0.0,
+            "rows_changed_over_1e-9": int((ch > 1e-9).sum()),
+            "no_longer_converged": len(deleted),
+            "now_converged": len(promoted),
+            "fixed": bool(fix),
+            "skipped_rows_reopened": removed_skips,
+        }
 
 
 def library_summary(store_or_path: LibraryStore | str | os.PathLike) -> dict[str, Any]:
