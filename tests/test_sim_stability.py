@@ -59,9 +59,18 @@ def test_pile_stays_at_rest_for_1e5_steps(settled_pile):
     solver, state = settled_pile
     s0 = state.numpy()
     e0 = solver.energy(state)
-    report = solver.run(state, max_steps=100_000, until_rest=False)
+    # 10 x 1e4 steps: the energy must not grow at any point, not just between the ends
+    steps = 0
+    for _ in range(10):
+        report = solver.run(state, max_steps=10_000, until_rest=False)
+        steps += report.steps
+        assert report.substeps == 0
+        e = solver.energy(state)
+        assert math.isfinite(e["total"])
+        assert e["total"] <= e0["total"] + 1e-6 * abs(e0["potential"])
     s1 = state.numpy()
-    assert report.steps == 100_000
+    assert steps == 100_000
+    assert all(np.all(np.isfinite(v)) for v in s1.values())
     # no creep: nothing moved more than 2 micrometres (grains are 1 m), nothing turned
     assert np.abs(s1["positions"] - s0["positions"]).max() < 2e-6
     assert np.abs(s1["angles"] - s0["angles"]).max() < 1e-5
@@ -98,17 +107,49 @@ def test_same_seed_same_result_on_cpu():
 
 
 def test_dt_far_above_stable_raises():
-    mat = get_preset("paper").replace(k_n=1e8, k_s=1e8)
+    """40x the automatic dt with Table 3's k_n (omega dt = 3.3 on the floor contact: symplectic
+    Euler is unstable beyond 2) raises `SimulationUnstable`, saying where, why and what to do.
+    Over a range of dt and stiffness a run either raises or returns the right answer, never NaN or
+    silently wrong numbers; at k_n = 1e8 a step that long lets even a slow grain move more than
+    `Material.max_node_step` level-set cells, so the run is sub-stepped and still comes out right."""
+    mat = get_preset("paper")
     model, state = drop(disk_grain(1.0), 1.05, velocity=(0.0, -0.5), params=mat)
-    # omega dt = 3.3 on the floor contact: symplectic Euler is unstable beyond 2
     solver = Solver(model, dt=40 * Solver.stable_dt(model))
     with pytest.raises(SimulationUnstable) as info:
         solver.run(state, t_max=5.0)
     err = info.value
     assert err.grain == 0
     assert err.step > 0
+    assert 0.0 < err.time < 5.0
     assert err.cause
-    assert "unstable" in str(err)
+    text = str(err)
+    assert text.startswith(f"simulation unstable at step {err.step} (t = ")
+    assert err.cause in text and "use a smaller dt" in text
+
+    outcomes = {}
+    for k in (1e8, 1e11):
+        for factor in (5, 10, 20, 40, 100, 1000):
+            mat = get_preset("paper").replace(k_n=k, k_s=k)
+            model, state = drop(disk_grain(1.0), 1.05, velocity=(0.0, -0.5), params=mat)
+            solver = Solver(model, dt=factor * Solver.stable_dt(model))
+            e0 = solver.energy(state)["total"]
+            try:
+                report = solver.run(state, t_max=5.0)
+            except SimulationUnstable as exc:
+                assert "use a smaller dt" in str(exc)
+                outcomes[k, factor] = "raised"
+                continue
+            outcomes[k, factor] = "sub-stepped" if report.substeps else "ok"
+            snap = state.numpy()
+            assert all(np.all(np.isfinite(v)) for v in snap.values())
+            # at rest on the floor, where a 100-gon of radius 1 m rests: the right answer
+            assert report.at_rest
+            assert abs(snap["positions"][0, 1] - 1.0) < 2e-3
+            assert abs(snap["positions"][0, 0]) < 1e-4
+            assert solver.energy(state)["total"] < e0
+    assert outcomes[1e11, 40] == outcomes[1e11, 1000] == "raised"
+    assert outcomes[1e8, 40] == "sub-stepped"
+    assert outcomes[1e11, 5] == "ok"
 
 
 def test_deep_initial_overlap_raises():

@@ -14,12 +14,15 @@ Public API (other modules code against this; extend, don't break)::
     report = solver.run(state, t_max=60.0, max_steps=None, until_rest=True,
                         callback=None, callback_every=1000)
         # advances `state` in place; stops at rest, after t_max s of simulated time (of this
-        # run) or max_steps; callback(state, step, t) every callback_every steps (step counted
-        # in this run, t = state.time); raises SimulationUnstable on blow-up
+        # run) or max_steps; callback(state, step, t) every callback_every steps of dt (step:
+        # steps of dt in this run, t = state.time); raises SimulationUnstable on blow-up
     report: RunReport(steps, sim_time_s, wall_s, at_rest, stop_reason, dt, steps_per_s,
                       node_checks, node_checks_per_s, ls_samples, contacts, contact_patches,
-                      pair_rebuilds, max_speed, kinetic_energy); report.as_dict()
+                      pair_rebuilds, max_speed, kinetic_energy, substeps, max_substep_level,
+                      skipped, sleeping);
+                      report.as_dict()
     solver.steps_per_s, solver.node_checks_per_s     # of the last run
+    solver.max_node_move   # m: most a boundary point moves per step (max_node_step * h_min)
     snap = state.numpy()   # {"positions": (n,2) m, "angles": (n,) rad, "velocities": (n,2) m/s,
                            #  "omegas": (n,) rad/s}, float64 copies (safe to keep)
     pairs = solver.contact_pairs(state)   # (m, 2) int64: grain pairs i<j whose shapes overlap now
@@ -33,7 +36,9 @@ Public API (other modules code against this; extend, don't break)::
 
 Material fields (`warpgrain.sim.presets`): density kg/m^3; k_n, k_s kg/s^2 (N/m per m depth);
 mu; e_n, e_s; gravity m/s^2; global_damping 1/s; damping_speed m/s; dt_factor; rest_speed m/s;
-rest_time s; check_every steps; overlap_tol, energy_tol (blow-up); skin; name. Presets "paper"
+rest_time s; check_every steps; overlap_tol, energy_tol (blow-up); skin; max_node_step (speed
+limit of a step, in level-set cells: see "Time step" below); sleep_speed m/s,
+sleep_time s, sleep_force (sleeping grains, off by default: see below); name. Presets "paper"
 (Table 3) and "fast" (provisional, see presets.py); `get_preset(name)`; `PRESETS`.
 
 Other scenes (`warpgrain.sim.scenes`): ``scene`` (anything), ``drop``, ``incline``,
@@ -92,7 +97,18 @@ Time step (automatic: dt_factor * sqrt(m_crit / k)), stopping rules (at rest: th
 boundary point slower than `Material.rest_speed` for `Material.rest_time`) and blow-up
 detection: see `warpgrain.sim.solver`. Accuracy of the time step: the restitution of a contact
 resolved in n steps is off by ~1/n and an elastic collision's energy by ~(pi/n)^2 (dt_factor
-0.2 gives n >= 15; verification tests use finer steps).
+0.2 gives n >= 15; verification tests use finer steps). Speed limit: `Solver.run` never lets a
+boundary point move more than ``Solver.max_node_move`` = `Material.max_node_step` (1.0) times the
+smallest level-set spacing h of the grain types in one step (predicted as for the neighbour
+list: up to (2 v_max + g tau) per unit time in a chunk of duration tau, since two grains may
+close at twice the fastest speed); where a step of dt would, that stretch runs as sub-steps
+dt / 2^m with the smallest such m (<= 10, else SimulationUnstable), every kernel (forces,
+tangential spring history, damping, integration) using the sub-step. So a 100 m/s grain cannot
+jump through a level set or a thin grain (tests/test_sim_stress.py). t_max stays exact;
+``State.steps``/``RunReport.steps`` count sub-steps as steps, ``RunReport.substeps`` and
+``max_substep_level`` say how many and how fine. For area-6 m^2 grains (h = d_eq / 40) it
+engages above ~70 m/s with k_n = 1e9, dt_factor 0.3 and ~1000 m/s with "paper"; a run that never needs it is
+bit-identical to one without it.
 
 Precision: float32 arithmetic by default (float64 selectable with dtype="float64"), but absolute
 positions and angles are always float64 (`State.positions` is vec2d): a k_n = 1e11 overlap of
@@ -100,9 +116,26 @@ positions and angles are always float64 (`State.positions` is vec2d): a k_n = 1e
 packing never comes to rest. Kernels work on relative positions.
 
 Specialisation: kernels are generated per float type, friction (mu = 0 scenes compile without
-tangential history) and number of grain types; scenes without walls never launch the wall
-kernel. Device "cpu" by default, "cuda" runs the same code (steps are replayed as CUDA graphs
-there, as CPU graphs on "cpu").
+tangential history and allocate none), number of grain types and sleep (below); scenes without
+walls never launch the wall kernel. benchmarks/bench_skip.py measures what each saves (results
+unchanged, bit for bit; ``Model(..., specialise=...)`` is its hook to force the general kernels).
+Device "cpu" by default, "cuda" runs the same code (steps are replayed as CUDA graphs there, as
+CPU graphs on "cpu").
+
+Sleeping grains (opt-in: `Material.sleep_speed` > 0; off in both presets). A grain whose fastest
+boundary point stays slower than ``sleep_speed`` while touching something for ``sleep_time``
+sleeps: its velocity is zeroed and it is not integrated. A pair of sleeping grains is evaluated
+once with both at rest (v = 0: the static force, no dashpot) and then skipped (no narrowphase;
+its cached force is added), as are a sleeping grain's walls; `RunReport.skipped` counts the
+skipped evaluations, `RunReport.sleeping` and `State.sleeping()` say who sleeps. A sleeper wakes
+(and is integrated in that same step, with its complete force) when an awake grain touching it
+moves faster than ``sleep_speed``, or when the contact force or torque on it (live pairs with
+awake grains plus the cached ones) differs from the load it fell asleep under by more than
+``sleep_force`` (fraction of gravity, as an acceleration of its fastest boundary point). The
+approximation: a grain slower than sleep_speed is stopped (kinetic energy < m sleep_speed^2 / 2
+removed once), and a sleeper holds still against load changes below sleep_force m g, which would
+have moved it by ~ sleep_force m g / k_n (1.6e-5 m at k_n = 1e9 for a 6 m^2 grain); the wake
+rule is cumulative (against the load at sleep, not the last step), so slow loading wakes it too.
 """
 
 from warpgrain.sim.model import Box, HalfPlane, Model

@@ -8,7 +8,7 @@ origin and spacing. A grain only carries its type index and its mass properties.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,6 +23,11 @@ wp.config.quiet = True  # older Warp
 if hasattr(wp, "LOG_WARNING"):
     wp.config.log_level = wp.LOG_WARNING  # Warp >= 1.12: no "module loaded" chatter
 _wp_ready = False
+
+SPECIALISATIONS = ("frictionless", "single_type", "no_sleep")
+"""Kernel specialisations a scene gets where it allows them: "frictionless" (mu = 0: no tangential
+history), "single_type" (one shape: one level set, no per-grain type lookups), "no_sleep"
+(`Material.sleep_speed` = 0: no sleep code compiled in)."""
 
 
 def init_warp() -> None:
@@ -129,8 +134,21 @@ class Model:
         box: Box | None = None,
         device: str = "cpu",
         dtype: str = "float32",
+        *,
+        specialise: bool | Collection[str] = True,
     ) -> None:
+        """``specialise`` is a benchmark-only hook (benchmarks/bench_skip.py): the kernel
+        specialisations (`SPECIALISATIONS`) to use where the scene allows them; True: all, False:
+        none (the general kernels), or a collection of their names. Results do not depend on it
+        (bit for bit on "cpu"); only the time does."""
         init_warp()
+        if specialise is True or specialise is False:
+            spec = set(SPECIALISATIONS) if specialise else set()
+        else:
+            spec = {str(s) for s in specialise}
+            if not spec <= set(SPECIALISATIONS):
+                raise UserError(f"unknown specialisations {sorted(spec - set(SPECIALISATIONS))}; "
+                                f"choose from {', '.join(SPECIALISATIONS)}")
         if dtype not in ("float32", "float64"):
             raise UserError(f"dtype must be 'float32' or 'float64', got {dtype!r}")
         if params is None:
@@ -152,9 +170,13 @@ class Model:
         self.device = str(wp.get_device(device))
         self.dtype = dtype
         self.n_grains: int = int(self.type_of_grain.size)
-        self.single_type: bool = len(self.grain_types) == 1
-        self.frictional: bool = self.params.mu > 0.0
-        self.k = kn.get_kernels(dtype, self.frictional, self.single_type)
+        # specialisations: a one-shape scene never reads the per-grain type, a frictionless one
+        # carries no tangential history (see warpgrain.sim.kernels)
+        self.single_type: bool = len(self.grain_types) == 1 and "single_type" in spec
+        self.frictional: bool = self.params.mu > 0.0 or "frictionless" not in spec
+        # grains at rest sleep only where the material asks for it (sleep_speed > 0)
+        self.sleeping: bool = getattr(self.params, "sleep_speed", 0.0) > 0.0 or "no_sleep" not in spec
+        self.k = kn.get_kernels(dtype, self.frictional, self.single_type, self.sleeping)
         self.np_float = np.float32 if dtype == "float32" else np.float64
         self._build_types()
         self._build_grains()

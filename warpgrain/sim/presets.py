@@ -69,11 +69,38 @@ class Material:
     max(initial kinetic energy, total weight * mean equivalent diameter)."""
     skin: float = 0.2
     """Neighbour-list skin as a fraction of the largest bounding radius."""
+    sleep_speed: float = 0.0
+    """Sleeping grains, opt-in (0: off, the default; no sleep code is compiled in). A grain whose
+    fastest boundary point stays slower than this (m/s) while in contact for ``sleep_time`` falls
+    asleep: its velocity is zeroed and it is no longer integrated; a pair of sleeping grains (and
+    a sleeping grain against the walls) keeps its last force without any narrowphase work. It
+    wakes when an awake grain touching it moves faster than this, or when the contact load on it
+    changes by more than ``sleep_force`` (see there). See `warpgrain.sim.state.SleepState`."""
+    sleep_time: float = 0.25
+    """s: how long a grain must stay slower than ``sleep_speed`` (and in contact) to fall asleep."""
+    sleep_force: float = 0.1
+    """A sleeping grain wakes when the contact force and torque on it differ from those it fell
+    asleep under by more than would accelerate its fastest boundary point at ``sleep_force``
+    times gravity (|dF| / m + |dT| r_bound / I > sleep_force g). While asleep it is held against
+    smaller changes: it is displaced by at most about sleep_force m g / k_n from where it
+    should be (1.6e-5 m for a 6 m^2 grain with k_n = 1e9)."""
+    max_node_step: float = 1.0
+    """Speed limit of a step, in units of the smallest level-set spacing h of the model's grain
+    types: `Solver.run` splits a stretch of steps into sub-steps dt / 2^m (smallest m) where a
+    boundary point could otherwise move more than ``max_node_step * h`` in one step (predicted
+    from the fastest boundary point as the neighbour list's skin is: two grains may close at
+    twice the fastest speed), so fast grains cannot tunnel into or through a level set: a point
+    moves at most one cell per step, and a grain at the fastest speed about half a cell. Why 1 and
+    not less: 0.5 sub-steps most of a `fast` 900-grain pour from the paper's gas (its top row falls
+    ~360 m and lands at ~85 m/s) and took 2.1x the CPU time, 1.0 only its last, fastest part
+    (+19 %). For grains of area 6 m^2 (h = d_eq / 40) it engages above ~70 m/s with k_n = 1e9 and
+    dt_factor 0.3, and above ~1000 m/s with ``"paper"`` (never in a pour)."""
     name: str = "custom"
     """Preset name (informational)."""
 
     def __post_init__(self) -> None:
-        for key in ("density", "k_n", "k_s", "dt_factor", "rest_time", "overlap_tol", "energy_tol"):
+        for key in ("density", "k_n", "k_s", "dt_factor", "rest_time", "overlap_tol", "energy_tol",
+                    "max_node_step"):
             value = getattr(self, key)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise UserError(f"material parameter {key} must be a positive finite number, got {value!r}")
@@ -90,6 +117,12 @@ class Material:
         ce = self.check_every
         if not (isinstance(ce, int) and ce >= 2 and ce & (ce - 1) == 0):
             raise UserError(f"check_every must be a power of two >= 2, got {ce!r}")
+        for key, low in (("sleep_speed", 0.0), ("sleep_time", None), ("sleep_force", None)):
+            value = getattr(self, key)
+            ok = isinstance(value, (int, float)) and math.isfinite(value)
+            if not (ok and (value >= low if low is not None else value > 0)):
+                need = "a finite number >= 0" if low is not None else "a positive finite number"
+                raise UserError(f"material parameter {key} must be {need}, got {value!r}")
 
     @property
     def zeta_n(self) -> float:

@@ -10,14 +10,28 @@ per-step work. After each chunk the host reads ~10 numbers (the monitor) and dec
   ``overlap_tol`` of the smaller grain's equivalent diameter; kinetic + gravitational energy above
   its start value by more than ``energy_tol`` of max(initial kinetic energy, total weight * mean
   equivalent diameter); a boundary point moving more than a quarter of the smallest
-  equivalent radius in one step);
+  equivalent radius in one (sub-)step; a chunk that would need more than 2^10 sub-steps per dt);
 - at rest -> stop (the fastest boundary point, |v| + |omega| r_bound, stayed below
   ``rest_speed`` at every check for at least ``rest_time`` / dt steps);
 - neighbour-list rebuild: pairs are listed when their bounding circles come within a skin
   (``skin`` * largest bounding radius); the list is rebuilt before any grain can have moved half
   the skin, predicted as displacement so far + 2 v_max K dt + g (K dt)^2 for the next K steps
   (speed may double in a collision; twice a free fall from rest);
-- the next chunk's length (a power of two) from that prediction.
+- the next chunk's length (a power of two) from that prediction;
+- speed-limited sub-stepping: no boundary point may move more than ``max_node_move`` =
+  ``Material.max_node_step`` * (smallest level-set spacing of the grain types) in one step, so a
+  fast grain can neither jump deep into (or through) a level set nor meet a contact in too few
+  steps. With the same prediction, a boundary point moves up to (2 v_max + g tau) dt' per step in
+  a chunk of duration tau; where that exceeds ``max_node_move`` (or one step would use up half the
+  skin) the chunk is run with sub-steps dt' = dt / 2^m, m the smallest level that satisfies both
+  (m <= 10, else `SimulationUnstable`). Every kernel (forces, tangential spring history, damping,
+  integration) gets dt'. Time is kept on a grid of dt / 2^10, and a chunk at level m starts on a
+  multiple of dt / 2^m, so a run returns to whole steps of dt as soon as it can and ``t_max`` is
+  honoured exactly. At the presets' dt this engages only for fast grains (above ~70 m/s with
+  k_n = 1e9, dt_factor 0.3 and ~1000 m/s with ``"paper"`` for grains of area 6 m^2); a run that never needs it
+  takes exactly the steps it took before sub-stepping existed (same results, bit for bit).
+  ``State.steps`` and ``RunReport.steps`` count the steps actually taken (a sub-step is a step);
+  ``RunReport.substeps`` and ``max_substep_level`` say how many were sub-steps and the finest m.
 """
 
 from __future__ import annotations
@@ -34,6 +48,9 @@ from warpgrain.errors import UserError
 from warpgrain.sim import kernels as kn
 from warpgrain.sim.model import Model
 from warpgrain.sim.state import ContactState, State
+
+MAX_SUBSTEP_LEVEL = 10
+"""`Solver.run` sub-steps down to dt / 2^MAX_SUBSTEP_LEVEL, no further (then it raises)."""
 
 
 class SimulationUnstable(UserError):  # noqa: N818 - public name
@@ -61,7 +78,7 @@ class RunReport:
     """What a `Solver.run` did."""
 
     steps: int
-    """Steps taken in this run."""
+    """Steps taken in this run (each sub-step counts as one)."""
     sim_time_s: float
     """Simulated time of this run, s."""
     wall_s: float
@@ -90,6 +107,15 @@ class RunReport:
     """Fastest boundary-point speed at the end, m/s."""
     kinetic_energy: float
     """Kinetic energy at the end, J per m depth."""
+    substeps: int = 0
+    """Of ``steps``, those taken with a sub-step dt / 2^m (m >= 1) by the speed limit."""
+    max_substep_level: int = 0
+    """Largest sub-step level m used (0: every step was a full dt)."""
+    skipped: float = 0.0
+    """Force evaluations skipped because nothing could have changed, summed over steps: grain
+    pairs whose grains both sleep, and sleeping grains' wall checks (`Material.sleep_speed`)."""
+    sleeping: int = 0
+    """Grains asleep at the end (0 unless the material lets grains sleep)."""
 
     def as_dict(self) -> dict:
         """Plain dict of the fields."""
@@ -152,9 +178,14 @@ class Solver:
         self._seq_owner: tuple | None = None
         self.skin: float = p.skin * float(model.radii.max())
         """Neighbour-list skin, m."""
+        self.max_node_move: float = p.max_node_step * float(model.type_ls_spacing.min())
+        """m, the most a boundary point may move in one step of `run` (else it sub-steps)."""
         self.steps_per_s = float("nan")
         self.node_checks_per_s = float("nan")
         self.last_report: RunReport | None = None
+        self.wake_accel: float = p.sleep_force * p.gravity
+        """m/s^2: a sleeping grain wakes when its load changes by more than this per unit mass
+        (as the acceleration of its fastest boundary point; `Material.sleep_force`)."""
         k = model.k
         for kernel in (k.pair_forces, k.wall_forces, k.integrate, k.reset_stats, k.monitor):
             kernel.module.load(wp.get_device(dev))  # compile now, not inside a graph capture
@@ -225,6 +256,11 @@ class Solver:
                 overlap,
                 counters,
                 touching,
+                s_in.sleep.arrays,
+                F(m.params.sleep_speed),
+                cs.c_force[b],
+                cs.c_torque[b],
+                cs.c_valid[b],
             ],
             device=m.device,
         )
@@ -253,6 +289,10 @@ class Solver:
                     overlap,
                     counters,
                     touching,
+                    s_in.sleep.arrays,
+                    cs.wc_force,
+                    cs.wc_torque,
+                    cs.wc_valid,
                 ],
                 device=m.device,
             )
@@ -281,6 +321,11 @@ class Solver:
                 F(damp),
                 F(m.params.damping_speed),
                 F(dt),
+                s_in.rotations,
+                s_in.sleep.arrays,
+                F(m.params.sleep_speed),
+                F(m.params.sleep_time),
+                F(self.wake_accel),
                 s_out.positions,
                 s_out.angles,
                 s_out.velocities,
@@ -414,15 +459,23 @@ class Solver:
                     cs.h_flags[a],
                     cs.h_xi[a],
                     cs.h_pt[a],
+                    cs.c_force[a],
+                    cs.c_torque[a],
+                    cs.c_valid[a],
                     cs.h_flags[nb],
                     cs.h_xi[nb],
                     cs.h_pt[nb],
+                    cs.c_force[nb],
+                    cs.c_torque[nb],
+                    cs.c_valid[nb],
                 ],
                 device=dev,
             )
         else:
             cs.h_flags[nb].zero_()
+            cs.c_valid[nb].zero_()
             cs.w_flags.zero_()
+            cs.wc_valid.zero_()
         cs.active = nb
         cs.n_pairs = total
         cs.built = True
@@ -431,15 +484,7 @@ class Solver:
         return total
 
     def _grow(self, cs: ContactState, b: int, total: int) -> None:
-        m = self.model
-        cap = int(total * 1.3) + 16
-        dev, F, V2 = m.device, m.k.F, m.k.V2
-        cs.pair_i[b] = wp.zeros(cap, dtype=wp.int32, device=dev)
-        cs.pair_j[b] = wp.zeros(cap, dtype=wp.int32, device=dev)
-        cs.h_flags[b] = wp.zeros(cap, dtype=wp.int32, device=dev)
-        cs.h_xi[b] = wp.zeros((cap, kn.NS), dtype=F, device=dev)
-        cs.h_pt[b] = wp.zeros((cap, kn.NS), dtype=V2, device=dev)
-        cs.capacity = max(cs.pair_i[0].shape[0], cs.pair_i[1].shape[0])
+        cs.resize(b, int(total * 1.3) + 16)
         self._seqs.clear()  # recorded launches point at the old arrays
 
     def _ensure_contacts(self, state: State) -> None:
@@ -463,26 +508,28 @@ class Solver:
             raise UserError("step needs two distinct states (state_in -> state_out)")
         dt = self.dt if dt is None else float(dt)
         state_out.contacts = state_in.contacts
+        state_out.sleep = state_in.sleep
         self._ensure_contacts(state_in)
         self._launch_step(state_in, state_out, dt)
         state_out.time = state_in.time + dt
         state_out.steps = state_in.steps + 1
 
-    def _sequence(self, state: State, twin: State, n_steps: int) -> _Sequence:
+    def _sequence(self, state: State, twin: State, n_steps: int, level: int = 0) -> _Sequence:
         cs = state.contacts
         self._patch_scratch(cs.pair_i[cs.active].shape[0])  # allocate before any capture
-        owner = (id(state), id(twin), id(cs))
+        owner = (id(state), id(twin), id(cs), id(state.sleep))
         if owner != self._seq_owner:
             self._seqs.clear()
             self._seq_owner = owner
-        key = (n_steps, cs.active, cs.pair_i[cs.active].ptr)
+        key = (n_steps, level, cs.active, cs.pair_i[cs.active].ptr)
         seq = self._seqs.get(key)
         if seq is None:
+            dt = self.dt / (1 << level)  # sub-step of level m: exact (a power of two)
 
             def record() -> None:
                 a, b = state, twin
                 for _ in range(n_steps):
-                    self._launch_step(a, b, self.dt)
+                    self._launch_step(a, b, dt)
                     a, b = b, a
                 self._launch_monitor(a)
 
@@ -496,6 +543,7 @@ class Solver:
             twin = state.twin()
             state._twin = twin  # type: ignore[attr-defined]
         twin.contacts = state.contacts
+        twin.sleep = state.sleep
         return twin
 
     def _check_finite(self, st: np.ndarray, state: State) -> None:
@@ -510,8 +558,11 @@ class Solver:
             grain = int(np.nonzero(bad)[0][0]) if bad.any() else None
             raise SimulationUnstable(state.steps, grain, "NaN or infinite position or velocity", state.time)
 
-    def _check(self, st: np.ndarray, state: State, e0: float, e_scale: float, steps: int) -> None:
+    def _check(
+        self, st: np.ndarray, state: State, e0: float, e_scale: float, steps: int, dt: float | None = None
+    ) -> None:
         p = self.model.params
+        dt = self.dt if dt is None else dt
         self._check_finite(st, state)
         if st[kn.STAT_OVERLAP] > p.overlap_tol:
             seen = self._overlap_seen.numpy()
@@ -523,12 +574,12 @@ class Solver:
                 state.time,
             )
         r_min = 0.5 * float(self.model.type_d_eq.min())
-        if st[kn.STAT_VMAX] * self.dt > 0.25 * r_min:
+        if st[kn.STAT_VMAX] * dt > 0.25 * r_min:
             grain = self._fastest(state)
             raise SimulationUnstable(
                 steps,
                 grain,
-                f"a boundary point moves {st[kn.STAT_VMAX] * self.dt:.3g} m per step, more than a quarter of "
+                f"a boundary point moves {st[kn.STAT_VMAX] * dt:.3g} m per step, more than a quarter of "
                 f"the smallest grain radius ({r_min:.3g} m)",
                 state.time,
             )
@@ -557,7 +608,13 @@ class Solver:
     ) -> RunReport:
         """Advance ``state`` in place until at rest (if ``until_rest``), for ``t_max`` s of simulated
         time or ``max_steps`` steps, whichever comes first. ``callback(state, step, t)`` is called
-        every ``callback_every`` steps (step counted from the start of this run, t = state.time).
+        every ``callback_every`` steps of dt (``step``: steps of dt from the start of this run,
+        i.e. (t - t_start) / dt, which is the steps taken unless some were sub-stepped;
+        t = state.time; ``state.steps`` counts the steps actually taken).
+
+        Where a boundary point could move more than ``max_node_move`` in one step, the steps are
+        split into sub-steps dt / 2^m (see the module docstring); ``max_steps`` counts sub-steps
+        as steps, ``t_max`` is simulated time either way.
 
         Raises `SimulationUnstable` on blow-up (never returns numbers from a blown-up run).
         """
@@ -565,22 +622,23 @@ class Solver:
         p = m.params
         if t_max is None and max_steps is None and not until_rest:
             raise UserError("run needs a stop: t_max, max_steps or until_rest=True")
-        limit = math.inf
-        stop = "max_steps"
+        # Time is counted in ticks of dt / 2^MAX_SUBSTEP_LEVEL, so sub-steps add up exactly.
+        tps = 1 << MAX_SUBSTEP_LEVEL  # ticks per step of dt
+        limit_n: int | None = None  # steps taken (sub-steps count one each)
+        limit_t: int | None = None  # ticks
         if max_steps is not None:
             if int(max_steps) < 0:
                 raise UserError(f"max_steps must be >= 0, got {max_steps!r}")
-            limit = int(max_steps)
+            limit_n = int(max_steps)
         if t_max is not None:
             if not (isinstance(t_max, (int, float)) and math.isfinite(t_max) and t_max >= 0):
                 raise UserError(f"t_max must be a non-negative number of seconds, got {t_max!r}")
-            t_steps = int(math.ceil(t_max / self.dt - 1e-9))
-            if t_steps < limit:
-                limit, stop = t_steps, "t_max"
+            limit_t = int(math.ceil(t_max / self.dt - 1e-9)) * tps
         if callback is not None and not callback_every:
             callback_every = p.check_every
         if callback_every is not None and int(callback_every) < 1:
             raise UserError(f"callback_every must be >= 1, got {callback_every!r}")
+        cb_t = int(callback_every) * tps if callback is not None else 0
 
         t_wall = time.perf_counter()
         twin = self._twin(state)
@@ -594,36 +652,70 @@ class Solver:
         d_mean = float(np.mean(m.type_d_eq[m.type_of_grain]))
         e_scale = max(st[kn.STAT_KE], float(m.masses.sum()) * p.gravity * d_mean, 1e-300)
 
-        done = 0
-        rest_acc = -1  # steps since the first of the consecutive checks below rest_speed
+        done_t = 0  # ticks simulated in this run
+        done_n = 0  # steps taken in this run
+        substeps = 0
+        max_level = 0
+        rest_acc = -1  # ticks since the first of the consecutive checks below rest_speed
         at_rest = False
-        g_dt = p.gravity * self.dt
         half_skin = 0.5 * self.skin
-        while done < limit:
-            want = p.check_every
-            want = min(want, limit - done)
-            if callback is not None:
-                want = min(want, callback_every - done % callback_every)
+        move = self.max_node_move
+        while (limit_n is None or done_n < limit_n) and (limit_t is None or done_t < limit_t):
+            # A chunk at level m starts on a multiple of dt / 2^m (where the last one left off).
+            phase = done_t % tps
+            level = 0 if phase == 0 else MAX_SUBSTEP_LEVEL - ((phase & -phase).bit_length() - 1)
+            rebuilt = False
+            while True:
+                tick = tps >> level
+                dt = self.dt / (1 << level)
+                g_dt = p.gravity * dt
+                want = p.check_every
+                if limit_n is not None:
+                    want = min(want, limit_n - done_n)
+                if limit_t is not None:
+                    want = min(want, (limit_t - done_t) // tick)
+                if callback is not None:
+                    want = min(want, (cb_t - done_t % cb_t) // tick)
 
-            def margin(n: int, st: np.ndarray = st) -> float:
-                # 2 v t: speed may double in collisions; g t^2: twice a free fall from rest
-                return (2.0 * st[kn.STAT_VMAX] + g_dt * n) * n * self.dt
+                def margin(n: int, st: np.ndarray = st, dt: float = dt, g_dt: float = g_dt) -> float:
+                    # 2 v t: speed may double in collisions; g t^2: twice a free fall from rest
+                    return (2.0 * st[kn.STAT_VMAX] + g_dt * n) * n * dt
 
-            n_steps = 1 << int(math.floor(math.log2(want)))
-            if st[kn.STAT_DISP] + margin(min(n_steps, 2)) > half_skin:
-                self.build_pairs(state)
-                st[kn.STAT_DISP] = 0.0
-            while n_steps > 1 and st[kn.STAT_DISP] + margin(n_steps) > half_skin:
-                n_steps //= 2
-            if n_steps == 1 and margin(1) > half_skin:
-                raise SimulationUnstable(
-                    state.steps,
-                    self._fastest(state),
-                    f"grains move more than a quarter of the neighbour skin ({self.skin:.3g} m) per step",
-                    state.time,
-                )
+                n_steps = 1 << int(math.floor(math.log2(want)))
+                # speed limit: the same prediction per step (a power of two is the first that fits)
+                step_move = margin(n_steps) / n_steps
+                if step_move > move:
+                    if level == MAX_SUBSTEP_LEVEL:
+                        raise SimulationUnstable(
+                            state.steps,
+                            self._fastest(state),
+                            f"a boundary point may move {step_move:.3g} m per step even with dt / "
+                            f"2^{MAX_SUBSTEP_LEVEL} sub-steps, more than max_node_move = {move:.3g} m "
+                            f"(max_node_step {p.max_node_step} of the level-set spacing)",
+                            state.time,
+                        )
+                    level += 1
+                    continue
+                if not rebuilt and st[kn.STAT_DISP] + margin(min(n_steps, 2)) > half_skin:
+                    self.build_pairs(state)
+                    st[kn.STAT_DISP] = 0.0
+                    rebuilt = True
+                while n_steps > 1 and st[kn.STAT_DISP] + margin(n_steps) > half_skin:
+                    n_steps //= 2
+                if n_steps == 1 and margin(1) > half_skin:
+                    if level == MAX_SUBSTEP_LEVEL:
+                        raise SimulationUnstable(
+                            state.steps,
+                            self._fastest(state),
+                            f"grains move more than a quarter of the neighbour skin ({self.skin:.3g} m) "
+                            f"per step even with dt / 2^{MAX_SUBSTEP_LEVEL} sub-steps",
+                            state.time,
+                        )
+                    level += 1
+                    continue
+                break
             if n_steps == 1:
-                self._launch_step(state, twin, self.dt)
+                self._launch_step(state, twin, dt)
                 for a, b in (
                     (state.positions, twin.positions),
                     (state.angles, twin.angles),
@@ -634,37 +726,46 @@ class Solver:
                     wp.copy(a, b)
                 st = self._read_stats(state)
             else:
-                self._sequence(state, twin, n_steps).replay()
+                self._sequence(state, twin, n_steps, level).replay()
                 st = self._stats.numpy().copy()
-            done += n_steps
+            done_t += n_steps * tick
+            done_n += n_steps
+            if level:
+                substeps += n_steps
+                max_level = max(max_level, level)
             state.steps += n_steps
-            state.time += n_steps * self.dt
-            self._check(st, state, e0, e_scale, state.steps)
+            state.time += n_steps * dt
+            self._check(st, state, e0, e_scale, state.steps, dt)
             if until_rest:
                 if st[kn.STAT_VMAX] < p.rest_speed:
-                    rest_acc = 0 if rest_acc < 0 else rest_acc + n_steps
-                    if rest_acc >= self.rest_steps:
+                    rest_acc = 0 if rest_acc < 0 else rest_acc + n_steps * tick
+                    if rest_acc >= self.rest_steps * tps:
                         at_rest = True
-                        stop = "rest"
                 else:
                     rest_acc = -1
-            if callback is not None and done % callback_every == 0:
-                callback(state, done, state.time)
+            if callback is not None and done_t % cb_t == 0:
+                callback(state, done_t // tps, state.time)
             if at_rest:
                 break
+        if at_rest:
+            stop = "rest"
+        elif limit_n is not None and done_n >= limit_n:
+            stop = "max_steps"
+        else:
+            stop = "t_max"
 
         wall = time.perf_counter() - t_wall
         cnt = self._counters.numpy()
         cs = state.contacts
         flags = cs.h_flags[cs.active].numpy()[: cs.n_pairs]
         report = RunReport(
-            steps=done,
-            sim_time_s=done * self.dt,
+            steps=done_n,
+            sim_time_s=(done_t / tps) * self.dt,
             wall_s=wall,
             at_rest=at_rest,
             stop_reason=stop,
             dt=self.dt,
-            steps_per_s=done / wall if wall > 0 else float("nan"),
+            steps_per_s=done_n / wall if wall > 0 else float("nan"),
             node_checks=float(cnt[kn.COUNT_TESTS]),
             node_checks_per_s=float(cnt[kn.COUNT_TESTS]) / wall if wall > 0 else float("nan"),
             ls_samples=float(cnt[kn.COUNT_SAMPLES]),
@@ -673,6 +774,10 @@ class Solver:
             pair_rebuilds=cs.builds - builds0,
             max_speed=float(st[kn.STAT_VMAX]),
             kinetic_energy=float(st[kn.STAT_KE]),
+            substeps=substeps,
+            max_substep_level=max_level,
+            skipped=float(cnt[kn.COUNT_SKIPPED]),
+            sleeping=int(np.count_nonzero(state.sleeping())) if m.sleeping else 0,
         )
         self.steps_per_s = report.steps_per_s
         self.node_checks_per_s = report.node_checks_per_s

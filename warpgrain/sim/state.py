@@ -1,8 +1,9 @@
-"""`State`: everything that changes with time (poses, velocities, contact history).
+"""`State`: everything that changes with time (poses, velocities, contact history, sleep).
 
-The contact history lives in a `ContactState` that the two states a solver alternates between
-share: a DEM needs the history of one time level only, so it is advanced in place by each step
-(each pair's thread owns its slots, so this is race-free). `State.copy()` deep-copies it.
+The contact history lives in a `ContactState` and the sleep bookkeeping in a `SleepState`, which
+the two states a solver alternates between share: a DEM needs the history of one time level only,
+so they are advanced in place by each step (each pair's or grain's thread owns its slots, so this
+is race-free). `State.copy()` deep-copies them.
 """
 
 from __future__ import annotations
@@ -23,13 +24,21 @@ class ContactState:
     - ``pair_i[b]``, ``pair_j[b]``: (P,) int32, grain indices, i < j, sorted by i.
     - ``pair_count[b]``: (1,) int32, number of valid pairs.
     - ``offsets[b]``, ``counts[b]``: (n,) int32, pairs of grain i are offsets[i] .. + counts[i].
-    - ``h_flags[b]``: (P,) int32, bit s set = history slot s in use.
-    - ``h_xi[b]``: (P, NS) float, m: tangential spring elongation of each slot.
-    - ``h_pt[b]``: (P, NS) vec2, m: contact point of each slot in grain i's body frame.
+    - ``h_flags[b]``: (P,) int32, bit s set = history slot s in use (patch s in contact).
+    - ``h_xi[b]``: (P, H) float, m: tangential spring elongation of each slot.
+    - ``h_pt[b]``: (P, H) vec2, m: contact point of each slot in grain i's body frame.
+    - sleeping scenes only (else length 0): ``c_force[b]`` (P,) vec2 N/m, force on grain i of a
+      pair whose grains both sleep; ``c_torque[b]`` (P,) vec2 N m/m, torques on i and j;
+      ``c_valid[b]`` (P,) int32, 1 = cached force valid (evaluated with both asleep).
 
     Not double-buffered (indexed by grain and wall, never remapped):
-    ``w_flags`` (n * W,) int32, ``w_xi`` (n * W, NS) m, ``w_pt`` (n * W, NS) vec2 m (body frame).
+    ``w_flags`` (n * W,) int32, ``w_xi`` (n * W, H) m, ``w_pt`` (n * W, H) vec2 m (body frame);
+    sleeping scenes only: ``wc_force`` (n,) vec2 N/m, ``wc_torque`` (n,) N m/m, ``wc_valid`` (n,)
+    int32, the walls' force on a sleeping grain.
     ``x_ref``: (n,) vec2d m, positions at the last build (for the skin rule).
+
+    H = ``history_width``: NS slots for frictional scenes, 0 for frictionless ones (which carry no
+    tangential history).
     """
 
     def __init__(self, model, capacity: int | None = None) -> None:
@@ -39,24 +48,51 @@ class ContactState:
         F, V2 = model.k.F, model.k.V2
         if capacity is None:
             capacity = self.estimate_capacity(model)
-        self.capacity = int(max(capacity, 16))
+        capacity = int(max(capacity, 16))
+        self.capacity = capacity
         self.active = 0
         self.n_pairs = 0
         self.built = False
         self.builds = 0
-        self.pair_i = [wp.zeros(self.capacity, dtype=wp.int32, device=dev) for _ in range(2)]
-        self.pair_j = [wp.zeros(self.capacity, dtype=wp.int32, device=dev) for _ in range(2)]
+        self.history_width = kn.NS if model.k.frictional else 0
         self.pair_count = [wp.zeros(1, dtype=wp.int32, device=dev) for _ in range(2)]
         self.offsets = [wp.zeros(n, dtype=wp.int32, device=dev) for _ in range(2)]
         self.counts = [wp.zeros(n, dtype=wp.int32, device=dev) for _ in range(2)]
-        self.h_flags = [wp.zeros(self.capacity, dtype=wp.int32, device=dev) for _ in range(2)]
-        self.h_xi = [wp.zeros((self.capacity, kn.NS), dtype=F, device=dev) for _ in range(2)]
-        self.h_pt = [wp.zeros((self.capacity, kn.NS), dtype=V2, device=dev) for _ in range(2)]
+        for key in self.PAIR_ARRAYS:
+            setattr(self, key, [None, None])
+        for b in range(2):
+            self.resize(b, capacity)
         nw = max(model.n_walls, 1)
+        hw = self.history_width
+        nc = n if model.k.sleeping else 0
         self.w_flags = wp.zeros(n * nw, dtype=wp.int32, device=dev)
-        self.w_xi = wp.zeros((n * nw, kn.NS), dtype=F, device=dev)
-        self.w_pt = wp.zeros((n * nw, kn.NS), dtype=V2, device=dev)
+        self.w_xi = wp.zeros((n * nw, hw), dtype=F, device=dev)
+        self.w_pt = wp.zeros((n * nw, hw), dtype=V2, device=dev)
+        self.wc_force = wp.zeros(nc, dtype=V2, device=dev)
+        self.wc_torque = wp.zeros(nc, dtype=F, device=dev)
+        self.wc_valid = wp.zeros(nc, dtype=wp.int32, device=dev)
         self.x_ref = wp.zeros(n, dtype=wp.vec2d, device=dev)
+
+    PAIR_ARRAYS = ("pair_i", "pair_j", "h_flags", "h_xi", "h_pt", "c_force", "c_torque", "c_valid")
+    """The per-pair arrays of a buffer (capacity P each)."""
+
+    def resize(self, b: int, capacity: int) -> None:
+        """(Re)allocate buffer ``b``'s per-pair arrays for ``capacity`` pairs, zeroed (the pair
+        list of that buffer is lost: only for the buffer a rebuild is about to write)."""
+        m = self.model
+        dev, F, V2 = m.device, m.k.F, m.k.V2
+        cap = int(capacity)
+        hw = self.history_width
+        nc = cap if m.k.sleeping else 0
+        self.pair_i[b] = wp.zeros(cap, dtype=wp.int32, device=dev)
+        self.pair_j[b] = wp.zeros(cap, dtype=wp.int32, device=dev)
+        self.h_flags[b] = wp.zeros(cap, dtype=wp.int32, device=dev)
+        self.h_xi[b] = wp.zeros((cap, hw), dtype=F, device=dev)
+        self.h_pt[b] = wp.zeros((cap, hw), dtype=V2, device=dev)
+        self.c_force[b] = wp.zeros(nc, dtype=V2, device=dev)
+        self.c_torque[b] = wp.zeros(nc, dtype=V2, device=dev)
+        self.c_valid[b] = wp.zeros(nc, dtype=wp.int32, device=dev)
+        self.capacity = max(a.shape[0] for a in self.pair_i if a is not None)
 
     @staticmethod
     def estimate_capacity(model) -> int:
@@ -73,11 +109,62 @@ class ContactState:
         """Deep copy (same capacity, same live buffer)."""
         c = ContactState.__new__(ContactState)
         c.__dict__.update(self.__dict__)
-        for key in ("pair_i", "pair_j", "pair_count", "offsets", "counts", "h_flags", "h_xi", "h_pt"):
+        for key in ("pair_count", "offsets", "counts", *self.PAIR_ARRAYS):
             setattr(c, key, [wp.clone(a) for a in getattr(self, key)])
-        for key in ("w_flags", "w_xi", "w_pt", "x_ref"):
+        for key in ("w_flags", "w_xi", "w_pt", "wc_force", "wc_torque", "wc_valid", "x_ref"):
             setattr(c, key, wp.clone(getattr(self, key)))
         return c
+
+
+class SleepState:
+    """Which grains sleep (`Material.sleep_speed` > 0), shared by a state and its twin.
+
+    - ``state``: (n,) int32, `kernels.SLEEP_AWAKE` (0), `SLEEP_NEW` (1: fell asleep last step) or
+      `SLEEP_ASLEEP` (2). A sleeping grain has zero velocity and is not integrated.
+    - ``still``: (n,) float, s: how long an awake grain has been slower than ``sleep_speed`` and
+      in contact.
+    - ``wake``: (n,) int32, 1 = an awake grain touching this sleeping one moves faster than
+      ``sleep_speed`` (set by the contact kernels, cleared by the integrator every step).
+    - ``ref_force``: (n,) vec2, N/m, and ``ref_torque``: (n,) float, N m/m: the contact force and
+      torque on the grain in its first step asleep (the load it sleeps under).
+
+    Allocated for every model (n small arrays); only kernels of sleeping scenes touch them.
+    ``arrays`` is the kernels' `Sleep` struct over the same arrays.
+    """
+
+    def __init__(self, model) -> None:
+        n = model.n_grains
+        dev, F, V2 = model.device, model.k.F, model.k.V2
+        self.state = wp.zeros(n, dtype=wp.int32, device=dev)
+        self.still = wp.zeros(n, dtype=F, device=dev)
+        self.wake = wp.zeros(n, dtype=wp.int32, device=dev)
+        self.ref_force = wp.zeros(n, dtype=V2, device=dev)
+        self.ref_torque = wp.zeros(n, dtype=F, device=dev)
+        self.model = model
+        self._pack()
+
+    def _pack(self) -> None:
+        a = self.model.k.Sleep()
+        a.state = self.state
+        a.still = self.still
+        a.wake = self.wake
+        a.ref_force = self.ref_force
+        a.ref_torque = self.ref_torque
+        self.arrays = a
+
+    def copy(self) -> SleepState:
+        """Deep copy."""
+        c = SleepState.__new__(SleepState)
+        c.model = self.model
+        for key in ("state", "still", "wake", "ref_force", "ref_torque"):
+            setattr(c, key, wp.clone(getattr(self, key)))
+        c._pack()
+        return c
+
+    def wake_all(self) -> None:
+        """Wake every grain (e.g. after writing poses or velocities directly)."""
+        for a in (self.state, self.still, self.wake):
+            a.zero_()
 
 
 class State:
@@ -91,6 +178,8 @@ class State:
       (call :meth:`sync_rotations` after writing ``angles`` directly).
     - ``contacts``: `ContactState` (neighbour list and tangential history), shared with the twin
       state a solver alternates with.
+    - ``sleep``: `SleepState` (which grains sleep; per-grain arrays, see there), shared likewise.
+      Call ``state.sleep.wake_all()`` after writing poses or velocities of sleeping grains.
     - ``time``: float, s, simulated time; ``steps``: int, steps taken (host-side bookkeeping).
     """
 
@@ -103,6 +192,7 @@ class State:
         omegas: wp.array,
         contacts: ContactState | None = None,
         rotations: wp.array | None = None,
+        sleep: SleepState | None = None,
     ) -> None:
         self.model = model
         self.positions = positions
@@ -114,6 +204,7 @@ class State:
             wp.launch(model.k.rotations, dim=angles.shape[0], inputs=[angles, rotations], device=model.device)
         self.rotations = rotations
         self.contacts = contacts if contacts is not None else ContactState(model)
+        self.sleep = sleep if sleep is not None else SleepState(model)
         self.time = 0.0
         self.steps = 0
 
@@ -157,6 +248,7 @@ class State:
             wp.empty_like(self.omegas, device=dev),
             self.contacts,
             wp.empty_like(self.rotations, device=dev),
+            self.sleep,
         )
         return t
 
@@ -177,6 +269,7 @@ class State:
             wp.clone(self.omegas),
             self.contacts.copy(),
             wp.clone(self.rotations),
+            self.sleep.copy(),
         )
         s.time = self.time
         s.steps = self.steps
@@ -190,8 +283,13 @@ class State:
         wp.copy(self.omegas, other.omegas)
         wp.copy(self.rotations, other.rotations)
         self.contacts = other.contacts
+        self.sleep = other.sleep
         self.time = other.time
         self.steps = other.steps
+
+    def sleeping(self) -> np.ndarray:
+        """(n,) bool: which grains sleep now (all False unless the material lets grains sleep)."""
+        return self.sleep.state.numpy() != kn.SLEEP_AWAKE
 
     def numpy(self) -> dict[str, np.ndarray]:
         """float64 numpy copies: positions (n, 2) m, angles (n,) rad, velocities (n, 2) m/s,
