@@ -107,8 +107,8 @@ tangential spring history, damping, integration) using the sub-step. So a 100 m/
 jump through a level set or a thin grain (tests/test_sim_stress.py). t_max stays exact;
 ``State.steps``/``RunReport.steps`` count sub-steps as steps, ``RunReport.substeps`` and
 ``max_substep_level`` say how many and how fine. For area-6 m^2 grains (h = d_eq / 40) it
-engages above ~70 m/s with k_n = 1e9, dt_factor 0.3 and ~1000 m/s with "paper"; a run that never needs it is
-bit-identical to one without it.
+engages above ~40 m/s with "fast" (~70 m/s at dt_factor 0.3) and ~1000 m/s with "paper";
+a run that never needs it is bit-identical to one without it.
 
 Precision: float32 arithmetic by default (float64 selectable with dtype="float64"), but absolute
 positions and angles are always float64 (`State.positions` is vec2d): a k_n = 1e11 overlap of

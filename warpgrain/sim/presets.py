@@ -6,11 +6,15 @@
 - ``"paper"``: Table 3 exactly (density 2650 kg/m^3, k_n = k_s = 1e11 kg/s^2, mu = 0.5,
   e_n = 0.4, e_s = 0.5) with ``dt_factor`` 0.2 and a global damping of touching grains of 1/s
   (``global_damping``; Table 3 does not specify one), so that a pile comes to rest.
-- ``"fast"``: a *provisional guess*, to be replaced by the measured choice of the speed-vs-error
-  benchmark (issue 6): the same friction and restitution, stiffness 100x lower (k = 1e9 kg/s^2;
-  static overlaps in a 900-grain pile stay below ~0.5 % of a grain diameter), ``dt_factor`` 0.3
-  (each step ~15x longer than with ``"paper"``), the same global damping (so that the two
-  presets differ only in stiffness and time step).
+- ``"fast"``: chosen from data by ``benchmarks/speed_vs_error.py`` (README, "Speed and
+  accuracy"): the fastest setting whose phi stays within 0.01 of ``"paper"`` on the benchmark's
+  three 900-grain scenes: k_n = k_s = 1e9 kg/s^2 (100x softer; static overlaps in a 900-grain
+  pile stay below ~0.5 % of a diameter) and ``dt_factor`` 0.5 (each step ~25x longer than with
+  ``"paper"``), everything else as ``"paper"``. No cheaper setting keeps Z within 0.1 of
+  ``"paper"`` (Z counted from level-set contacts is ~0.3-0.6 higher with soft contacts), so the
+  benchmark's rule fell back to phi alone; the choice is provisional until the convex and
+  non-convex scenes have 3 seeds (``tests/test_fast_preset.py`` ties the preset to the
+  committed benchmark summary).
 """
 
 from __future__ import annotations
@@ -93,8 +97,8 @@ class Material:
     moves at most one cell per step, and a grain at the fastest speed about half a cell. Why 1 and
     not less: 0.5 sub-steps most of a `fast` 900-grain pour from the paper's gas (its top row falls
     ~360 m and lands at ~85 m/s) and took 2.1x the CPU time, 1.0 only its last, fastest part
-    (+19 %). For grains of area 6 m^2 (h = d_eq / 40) it engages above ~70 m/s with k_n = 1e9 and
-    dt_factor 0.3, and above ~1000 m/s with ``"paper"`` (never in a pour)."""
+    (+19 %). For grains of area 6 m^2 (h = d_eq / 40) it engages above ~40 m/s with ``"fast"``
+    (~70 m/s at dt_factor 0.3), and above ~1000 m/s with ``"paper"`` (never in a pour)."""
     name: str = "custom"
     """Preset name (informational)."""
 
@@ -153,7 +157,7 @@ def damping_ratio(e: float) -> float:
 
 PRESETS: dict[str, Material] = {
     "paper": Material(name="paper"),
-    "fast": Material(k_n=1e9, k_s=1e9, dt_factor=0.3, name="fast"),
+    "fast": Material(k_n=1e9, k_s=1e9, dt_factor=0.5, name="fast"),
 }
 """Named presets; use `get_preset` to get one."""
 

@@ -27,9 +27,10 @@ per-step work. After each chunk the host reads ~10 numbers (the monitor) and dec
   (m <= 10, else `SimulationUnstable`). Every kernel (forces, tangential spring history, damping,
   integration) gets dt'. Time is kept on a grid of dt / 2^10, and a chunk at level m starts on a
   multiple of dt / 2^m, so a run returns to whole steps of dt as soon as it can and ``t_max`` is
-  honoured exactly. At the presets' dt this engages only for fast grains (above ~70 m/s with
-  k_n = 1e9, dt_factor 0.3 and ~1000 m/s with ``"paper"`` for grains of area 6 m^2); a run that never needs it
-  takes exactly the steps it took before sub-stepping existed (same results, bit for bit).
+  honoured exactly. At the presets' dt this engages only for fast grains (above ~40 m/s with
+  ``"fast"``, ~70 m/s at dt_factor 0.3 and ~1000 m/s with ``"paper"`` for grains of area
+  6 m^2); a run that never needs it takes exactly the steps it took before sub-stepping existed
+  (same results, bit for bit).
   ``State.steps`` and ``RunReport.steps`` count the steps actually taken (a sub-step is a step);
   ``RunReport.substeps`` and ``max_substep_level`` say how many were sub-steps and the finest m.
 """

@@ -1,0 +1,44 @@
+"""Z against stiffness: is the coordination number's drop at k = 1e11 real, or contact detection?
+
+    python benchmarks/z_vs_stiffness.py > benchmarks/results/z_vs_stiffness.jsonl
+
+150 disks (area 6 m^2, 100 nodes) poured into a 24 m wide box with the paper's material at
+k = 1e11, 1e10 and 1e9 (seeds 0 and 1), to rest; Z in a 16 m RVE counted two ways: from the
+solver's contacts (nodes inside the other grain's level set: what `measure_packing` uses
+everywhere here) and from the exact polygons (pairs closer than a gap tol,
+`warpgrain.measure.packing.contacts_by_gap`). One JSON line per pour. About 8 CPU minutes.
+"""
+
+import json
+
+from warpgrain.measure.packing import contacts_by_gap, measure_packing
+from warpgrain.measure.run import _walls_of
+from warpgrain.sim import Box, Solver, get_preset
+from warpgrain.sim.scenes import disk_grain, pluviation
+
+g = disk_grain(1.0).scaled_to_area(6.0)
+for seed in (0, 1):
+    for k in (1e11, 1e10, 1e9):
+        mat = get_preset("paper").replace(k_n=k, k_s=k)
+        model, state = pluviation([g], 150, box=Box(24.0, 300.0), seed=seed, params=mat, per_row=4)
+        solver = Solver(model)
+        rep = solver.run(state, t_max=40.0)
+        snap = state.numpy()
+        pairs = solver.contact_pairs(state)
+        walls = _walls_of(model)
+        m = measure_packing([g], snap["positions"], snap["angles"], pairs, rve_diameter=16.0, walls=walls)
+        row = {
+            "seed": seed,
+            "k": k,
+            "phi": m.phi,
+            "Z": m.Z,
+            "at_rest": rep.at_rest,
+            "steps": rep.steps,
+            "center": list(map(float, m.rve_center)),
+        }
+        for tol in (1e-6, 1e-5, 1e-4, 1e-3, 1e-2):
+            gp = contacts_by_gap([g], snap["positions"], snap["angles"], tol)
+            row[f"Z_gap{tol:g}"] = measure_packing(
+                [g], snap["positions"], snap["angles"], gp, rve_diameter=16.0, walls=walls
+            ).Z
+        print(json.dumps(row), flush=True)
