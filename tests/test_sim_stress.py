@@ -130,11 +130,11 @@ def test_100_m_per_s_impact_does_not_tunnel(preset, shape, target):
 
 
 def test_sub_stepping_keeps_time_exact_and_counts_steps():
-    """A disk in free flight at 100 m/s with "fast" and max_node_step 0.5 (no gravity): each dt
-    runs as 4 sub-steps (level 2); t_max, callbacks (every callback_every steps of dt) and the
-    position stay exact, max_steps counts sub-steps. A skin too thin for one step sub-steps too
-    (it used to raise)."""
-    mat = get_preset("fast").replace(gravity=0.0, max_node_step=0.5)
+    """A disk in free flight at 100 m/s with k 1e9, dt_factor 0.3, max_node_step 0.5 (no
+    gravity): each dt runs as 4 sub-steps (level 2); t_max, callbacks (every callback_every steps
+    of dt) and the position stay exact, max_steps counts sub-steps. A skin too thin for one step
+    sub-steps too (it used to raise)."""
+    mat = get_preset("fast").replace(gravity=0.0, max_node_step=0.5, dt_factor=0.3)
     g = disk_grain(1.0).scaled_to_area(6.0)
     model, state = scene([g], [0], np.array([[0.0, 0.0]]), velocities=np.array([[V_IMPACT, 0.0]]), params=mat)
     solver = Solver(model)
