@@ -160,6 +160,18 @@ def model_from(snap, shapes, types, mat, walls=(), box=None, **kw):
 
 
 # ---------------------------------------------------------------------- rows
+def timed_pair(runs, out, args, fast: str, slow: str, scene: str, numbers=packing_numbers) -> dict[str, Any]:
+    """A row's two warmed variants ``runs`` {name: (model, solver, state)}: time them interleaved,
+    add ``numbers(model, solver, state)`` to ``out[name]``, and compare their final states."""
+    times = interleaved({k: run_advance(s, st) for k, (_, s, st) in runs.items()}, args.steps, args.blocks)
+    snaps = {k: st.numpy() for k, (_, _, st) in runs.items()}
+    for k, (model, solver, state) in runs.items():
+        out[k].update(times[k])
+        out[k].update(numbers(model, solver, state))
+    return {"scene": scene, "variants": out, **saving(times, fast, slow),
+            "result": compare(snaps[fast], snaps[slow])}
+
+
 def row_friction(args, cache) -> dict[str, Any]:
     from warpgrain.sim import Box, Solver
 
@@ -175,17 +187,8 @@ def row_friction(args, cache) -> dict[str, Any]:
         solver.run(state, max_steps=args.warm, until_rest=False)
         runs[name] = (model, solver, state)
         out[name] = {"frictional_kernels": model.frictional}
-    times = interleaved({k: run_advance(s, st) for k, (_, s, st) in runs.items()}, args.steps, args.blocks)
-    snaps = {k: st.numpy() for k, (_, _, st) in runs.items()}
-    for k, (model, solver, state) in runs.items():
-        out[k].update(times[k])
-        out[k].update(packing_numbers(model, solver, state))
-    return {
-        "scene": f"{args.n} disks, fast preset with mu = 0, settled ({base['steps']} steps to rest), box",
-        "variants": out,
-        **saving(times, "mu0_kernels", "general_frictional_kernels"),
-        "result": compare(snaps["mu0_kernels"], snaps["general_frictional_kernels"]),
-    }
+    scene = f"{args.n} disks, fast preset with mu = 0, settled ({base['steps']} steps to rest), box"
+    return timed_pair(runs, out, args, "mu0_kernels", "general_frictional_kernels", scene)
 
 
 def row_types(args, cache) -> dict[str, Any]:
@@ -207,17 +210,8 @@ def row_types(args, cache) -> dict[str, Any]:
         runs[name] = (model, solver, state)
         out[name] = {"single_type_kernels": model.single_type,
                      "level_set_values": int(model.geometry.ls.shape[0])}
-    times = interleaved({k: run_advance(s, st) for k, (_, s, st) in runs.items()}, args.steps, args.blocks)
-    snaps = {k: st.numpy() for k, (_, _, st) in runs.items()}
-    for k, (model, solver, state) in runs.items():
-        out[k].update(times[k])
-        out[k].update(packing_numbers(model, solver, state))
-    return {
-        "scene": f"{args.n} disks, fast preset, settled ({base['steps']} steps to rest), box",
-        "variants": out,
-        **saving(times, "one_type", "ten_identical_types"),
-        "result": compare(snaps["one_type"], snaps["ten_identical_types"]),
-    }
+    scene = f"{args.n} disks, fast preset, settled ({base['steps']} steps to rest), box"
+    return timed_pair(runs, out, args, "one_type", "ten_identical_types", scene)
 
 
 def row_record(args, cache) -> dict[str, Any]:
@@ -383,18 +377,10 @@ def row_walls(args, cache) -> dict[str, Any]:
         solver.run(state, max_steps=args.warm, until_rest=False)
         runs[name] = (model, solver, state)
         out[name] = {"walls": model.n_walls}
-    times = interleaved({k: run_advance(s, st) for k, (_, s, st) in runs.items()}, args.steps, args.blocks)
-    snaps = {k: st.numpy() for k, (_, _, st) in runs.items()}
-    for k, (model, solver, state) in runs.items():
-        out[k].update(times[k])
-        pairs = solver.contact_pairs(state)
-        out[k]["Z_all"] = 2.0 * len(pairs) / model.n_grains
-    return {
-        "scene": f"{args.n} disks, fast preset, a settled packing falling freely (no floor)",
-        "variants": out,
-        **saving(times, "no_walls", "three_far_walls"),
-        "result": compare(snaps["no_walls"], snaps["three_far_walls"]),
-    }
+    scene = f"{args.n} disks, fast preset, a settled packing falling freely (no floor)"
+    return timed_pair(runs, out, args, "no_walls", "three_far_walls", scene,
+                      numbers=lambda model, solver, state: {
+                          "Z_all": 2.0 * len(solver.contact_pairs(state)) / model.n_grains})
 
 
 def row_sleep_code(args, cache) -> dict[str, Any]:
@@ -412,18 +398,9 @@ def row_sleep_code(args, cache) -> dict[str, Any]:
         solver.run(state, max_steps=args.warm, until_rest=False)
         runs[name] = (model, solver, state)
         out[name] = {"sleep_kernels": model.sleeping}
-    times = interleaved({k: run_advance(s, st) for k, (_, s, st) in runs.items()}, args.steps, args.blocks)
-    snaps = {k: st.numpy() for k, (_, _, st) in runs.items()}
-    for k, (model, solver, state) in runs.items():
-        out[k].update(times[k])
-        out[k].update(packing_numbers(model, solver, state))
-    return {
-        "scene": f"{args.n} disks, fast preset (sleep off: sleep_speed 0), settled ({base['steps']} steps "
-                 "to rest), box",
-        "variants": out,
-        **saving(times, "no_sleep_code", "sleep_code_compiled_in"),
-        "result": compare(snaps["no_sleep_code"], snaps["sleep_code_compiled_in"]),
-    }
+    scene = (f"{args.n} disks, fast preset (sleep off: sleep_speed 0), settled ({base['steps']} steps "
+             "to rest), box")
+    return timed_pair(runs, out, args, "no_sleep_code", "sleep_code_compiled_in", scene)
 
 
 def row_sleep_settled(args, cache) -> dict[str, Any]:
@@ -442,22 +419,17 @@ def row_sleep_settled(args, cache) -> dict[str, Any]:
         solver.run(state, max_steps=warm + warm % 2, until_rest=False)
         runs[name] = (model, solver, state)
         out[name] = {"warm_steps": warm}
-    times = interleaved({k: run_advance(s, st) for k, (_, s, st) in runs.items()}, args.steps, args.blocks)
-    snaps = {k: st.numpy() for k, (_, _, st) in runs.items()}
-    for k, (model, solver, state) in runs.items():
+
+    def numbers(model, solver, state) -> dict[str, Any]:
         rep = solver.run(state, max_steps=2, until_rest=False)
-        out[k].update(times[k])
-        out[k]["sleeping"] = int(np.count_nonzero(state.sleeping()))
-        out[k]["node_checks_per_step"] = rep.node_checks / rep.steps
-        out[k]["skipped_per_step"] = rep.skipped / rep.steps
-        out[k].update(packing_numbers(model, solver, state))
-    return {
-        "scene": f"{args.n} disks, fast preset, settled ({base['steps']} steps to rest), box; sleep "
-                 f"{SLEEP_SETTINGS['0.01_0.25']}",
-        "variants": out,
-        **saving(times, "sleep", "no_sleep"),
-        "result": compare(snaps["sleep"], snaps["no_sleep"]),
-    }
+        return {"sleeping": int(np.count_nonzero(state.sleeping())),
+                "node_checks_per_step": rep.node_checks / rep.steps,
+                "skipped_per_step": rep.skipped / rep.steps,
+                **packing_numbers(model, solver, state)}
+
+    scene = (f"{args.n} disks, fast preset, settled ({base['steps']} steps to rest), box; sleep "
+             f"{SLEEP_SETTINGS['0.01_0.25']}")
+    return timed_pair(runs, out, args, "sleep", "no_sleep", scene, numbers=numbers)
 
 
 def row_sleep_drop(args, cache) -> dict[str, Any]:
