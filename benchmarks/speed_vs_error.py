@@ -52,6 +52,8 @@ from typing import Any
 
 import numpy as np
 
+from warpgrain.measure.run import write_json_atomic
+
 HERE = Path(__file__).resolve().parent
 DEFAULT_RESULTS = HERE / "results" / "speed_vs_error"
 SCENES = ("disk", "convex", "nonconvex")
@@ -244,15 +246,6 @@ def run_one(task: dict[str, Any]) -> dict[str, Any]:
 
 def _run_path(results: Path, scene: str, setting: str, seed: int) -> Path:
     return results / "runs" / f"{scene}__{setting}__s{seed}.json"
-
-
-def write_json_atomic(path: Path, obj: Any) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + f".tmp{os.getpid()}")
-    with open(tmp, "w") as f:
-        json.dump(obj, f, indent=1)
-        f.write("\n")
-    os.replace(tmp, path)
 
 
 def cmd_run(args: argparse.Namespace) -> None:
