@@ -30,6 +30,8 @@ import numpy as np
 
 from optimize.space import subspace_point
 from warpgrain.errors import UserError
+from warpgrain.measure.scene import MIN_BOX_WIDTH as MIN_BOX_WIDTH  # re-exported: narrowest box, m
+from warpgrain.measure.scene import VAE_SCENE, size_scene
 
 OBJECTIVES = ("phi", "Z", "mix")
 """Names accepted by ``--objective``."""
@@ -38,9 +40,9 @@ PHI_REF = math.pi / (2.0 * math.sqrt(3.0))
 Z_REF = 4.0
 """Isostatic frictionless coordination number in 2D: the scale of Z in the ``mix`` objective."""
 
-VAE_BOX = (64.0, 402.0)
+VAE_BOX = VAE_SCENE.box
 """The paper's box for the VAE simulations, width x height in m (Table 3)."""
-VAE_N_GRAINS = 1800
+VAE_N_GRAINS = VAE_SCENE.n
 """Grains per pluviation in the paper's VAE simulations (Table 3)."""
 
 
@@ -141,23 +143,21 @@ def weights_id(path: str | None) -> str:
     return _ID_CACHE[key]
 
 
-VAE_RVE_DIAMETER = 50.0
+VAE_RVE_DIAMETER = VAE_SCENE.rve_diameter
 """RVE circle diameter of the paper's measurements, m (DESIGN.md)."""
-MIN_BOX_WIDTH = 12.0
-"""Narrowest box `scene_for` gives, m: two places of the 6 m gas-state grid per row."""
 
 
 def scene_for(n: int) -> tuple[tuple[float, float], float]:
     """Box (width, height) m and RVE diameter m for a pour of ``n`` grains.
 
-    At n = 1800 this is the paper's VAE scene: a 64 m x 402 m box and a 50 m RVE. Fewer grains get
-    the same scene narrowed by sqrt(n / 1800) (width and RVE; the height stays, the top is open),
-    so the settled pile keeps the paper's depth-to-width ratio and the RVE stays inside the bulk
-    instead of measuring a thin layer on the floor. Never narrower than `MIN_BOX_WIDTH`.
+    The shared sizing law of every pour (`warpgrain.measure.scene.size_scene`) from the paper's
+    VAE scene: at n = 1800 a 64 m x 402 m box and a 50 m RVE; fewer grains get the same scene
+    narrowed by sqrt(n / 1800) (width and RVE; the height stays, the top is open), so the settled
+    pile keeps the paper's depth-to-width ratio and the RVE stays inside the bulk instead of
+    measuring a thin layer on the floor. Never narrower than `MIN_BOX_WIDTH`.
     """
-    f = math.sqrt(min(int(n), VAE_N_GRAINS) / VAE_N_GRAINS)
-    width = max(MIN_BOX_WIDTH, VAE_BOX[0] * f)
-    return (round(width, 6), VAE_BOX[1]), round(VAE_RVE_DIAMETER * width / VAE_BOX[0], 6)
+    size = size_scene(n, VAE_SCENE)
+    return size.box, size.rve_diameter
 
 
 @dataclass(frozen=True)
@@ -207,17 +207,25 @@ class PackingEvaluator:
         from warpgrain.measure.run import run_pluviation
         from warpgrain.sim import Box
 
+        # Without overrides the run layer sizes the scene by the same law (`scene_for`), so box and
+        # RVE equal ``config()``'s and the result says "paper" / "narrowed"; with one, both are
+        # passed as ``config()`` has them. No shrinking (fit_rve False): a stored value must stay
+        # the value at the configured RVE; a circle that leaves the pile is flagged (rve_inside
+        # false) and warned about instead.
         box, rve = self.scene
+        overridden = self.box is not None or self.rve_diameter is not None
         out = run_pluviation(
             [grain],
             n=int(self.n),
             preset=self.preset,
             seed=int(self.seed),
             device=self.device,
-            box=Box(float(box[0]), float(box[1])),
+            box=Box(float(box[0]), float(box[1])) if overridden else None,
             record_path=record_path,
             progress=False,
-            rve_diameter=float(rve),
+            rve_diameter=float(rve) if overridden else None,
+            scene_ref=VAE_SCENE,
+            fit_rve=False,
             **({"t_max": float(self.t_max)} if self.t_max is not None else {}),
         )
         metrics = {k: _jsonable(v) for k, v in out.items() if _is_scalar(v)}

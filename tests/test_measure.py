@@ -26,6 +26,12 @@ from warpgrain.measure import (
     z_against_diameter,
     z_fluctuation,
 )
+from warpgrain.measure.packing import (
+    coordination_stats,
+    default_gap_tol,
+    pair_disagreement,
+    rattler_mask,
+)
 from warpgrain.shape import Grain
 
 R = float(np.sqrt(6.0 / np.pi))  # disk of area 6 m^2, as the paper's grains
@@ -63,7 +69,11 @@ def test_hexagonal_lattice_phi_and_z(g: Grain, hexpack) -> None:
     assert m.n_in_rve > 80 and m.n_open == 0 and m.n_phi == m.n_in_rve
     assert m.phi == pytest.approx(HEX, abs=1e-3)
     assert m.Z == 6.0
-    assert m.rattlers == 0
+    assert m.rattlers == 0 and m.rattler_fraction == 0.0 and m.Z_no_rattlers == 6.0
+    # The geometric count at the default tolerance (1e-3 d) sees the same contacts: 128-gons at
+    # 60 degrees stand off by at most R (1 - cos(pi / 128)) = 4e-4 m < 2.8e-3 m.
+    assert m.gap_tol == pytest.approx(1e-3 * g.equivalent_diameter)  # the 128-gon: 2R less 0.02%
+    assert m.Z_geometric == 6.0 and m.Z_geometric_no_rattlers == 6.0 and m.pairs_disagree == 0
     assert abs(m.phi - m.phi_clipped) < 5e-3
 
 
@@ -175,3 +185,102 @@ def test_bad_inputs_are_user_errors(g: Grain) -> None:
         measure_packing([g, g], pos, np.zeros(3), np.zeros((0, 2)))
     with pytest.raises(UserError, match="RVE diameter"):
         measure_packing(g, pos, np.zeros(3), np.zeros((0, 2)), rve_diameter=-1.0)
+
+
+# =============================================================================== Z, rattlers, geometric Z
+def lattice_pairs(nx: int, ny: int) -> list[tuple[int, int]]:
+    """Nearest-neighbour pairs of the square lattice `square_lattice(nx, ny)` (row-major indices)."""
+    out = []
+    for j in range(ny):
+        for i in range(nx):
+            k = j * nx + i
+            if i + 1 < nx:
+                out.append((k, k + 1))
+            if j + 1 < ny:
+                out.append((k, k + nx))
+    return out
+
+
+@pytest.fixture(scope="module")
+def lattice_with_rattlers() -> tuple[np.ndarray, np.ndarray]:
+    """A touching 7 x 7 square lattice, one grain touching only the corner grain 0 from the left
+    (1 contact) and one isolated far away (0 contacts); pairs by construction, not by geometry."""
+    pos = square_lattice(7, 7)
+    pendant, lonely = len(pos), len(pos) + 1
+    pos = np.vstack([pos, [[-2 * R, 0.0]], [[100.0, 100.0]]])
+    pairs = np.array(lattice_pairs(7, 7) + [(0, pendant)])
+    assert lonely == 50
+    return pos, pairs
+
+
+def test_rattlers_and_z_without_them_on_a_constructed_packing(g: Grain, lattice_with_rattlers) -> None:
+    """7 x 7 lattice: 84 contacts; + the pendant: 85 contacts, degree sum 170 over 51 grains.
+    Rattlers: the pendant (1 contact) and the isolated grain (0). Without them (Thornton's
+    (2C - N1) / (N - N0 - N1)): (170 - 1) / 49; the corner keeps its contact with the pendant."""
+    pos, pairs = lattice_with_rattlers
+    ang = np.zeros(len(pos))
+    m = measure_packing(g, pos, ang, pairs, rve_diameter=1000.0, center=np.array([6 * R, 6 * R]))
+    assert m.n_in_rve == 51
+    z = m.Z
+    assert z == pytest.approx(170 / 51, abs=1e-12)
+    assert m.rattlers == 2 and m.rattler_fraction == pytest.approx(2 / 51)
+    assert m.Z_no_rattlers == pytest.approx(169 / 49, abs=1e-12)
+    # The polygons touch exactly where the pairs say (vertex on vertex), so the geometric count,
+    # with a tolerance far below any gap of the construction, finds the same pairs.
+    geo = measure_packing(
+        g, pos, ang, pairs, rve_diameter=1000.0, center=np.array([6 * R, 6 * R]), gap_tol=1e-9
+    )
+    assert geo.gap_tol == 1e-9
+    assert geo.Z_geometric == pytest.approx(170 / 51, abs=1e-12)
+    assert geo.Z_geometric_no_rattlers == pytest.approx(169 / 49, abs=1e-12)
+    assert geo.rattlers_geometric == 2 and geo.pairs_disagree == 0
+
+
+def test_disagreeing_pairs_are_counted(g: Grain, lattice_with_rattlers) -> None:
+    """Drop one true contact from the engine's list and add one between grains 10 R apart: one
+    pair on each side of the disagreement; Z (force) changes, the geometric Z does not."""
+    pos, pairs = lattice_with_rattlers
+    ang = np.zeros(len(pos))
+    engine = np.vstack([pairs[1:], [[0, 48]]])  # pairs[0] = (0, 1); grain 48 is the far corner
+    ctr = np.array([6 * R, 6 * R])
+    m = measure_packing(g, pos, ang, engine, rve_diameter=1000.0, center=ctr, gap_tol=1e-9)
+    assert (m.pairs_engine_only, m.pairs_geometric_only, m.pairs_disagree) == (1, 1, 2)
+    assert m.Z_geometric == pytest.approx(170 / 51, abs=1e-12)
+    assert pair_disagreement(engine, pairs, len(pos)) == (1, 1)
+    # Restricted to pairs with a member: neither (0, 1) nor (0, 48) involves grain 25 alone.
+    only_25 = np.zeros(len(pos), dtype=bool)
+    only_25[25] = True
+    assert pair_disagreement(engine, pairs, len(pos), only_25) == (0, 0)
+
+
+def test_a_grain_with_exactly_one_contact_is_a_rattler() -> None:
+    assert rattler_mask(np.array([0, 1, 2, 3, 6])).tolist() == [True, True, False, False, False]
+    # Three grains in a chain: the two ends have one contact each, the middle two.
+    s = coordination_stats(contact_degree(np.array([[0, 1], [1, 2]]), 3))
+    z = s.Z
+    assert s.rattlers == 2 and z == pytest.approx(4 / 3) and s.Z_no_rattlers == 2.0
+    s = coordination_stats(np.array([1, 1]))
+    assert s.rattlers == 2 and np.isnan(s.Z_no_rattlers) and s.rattler_fraction == 1.0
+    s = coordination_stats(np.array([2, 2, 3]), members=np.zeros(3, dtype=bool))
+    assert np.isnan(s.Z) and s.rattlers == 0
+
+
+def test_geometric_count_respects_gap_tol(g: Grain) -> None:
+    """Four disks in a row with gaps 0.5, 0.999, 1.001 and 2 x 1e-3 m between neighbours (the
+    128-gons' vertices on the x axis face each other, so the polygon gap is the gap set): a pair
+    counts exactly when its gap is within the tolerance."""
+    tol = 1e-3
+    gaps = np.array([0.5, 0.999, 1.001, 2.0]) * tol
+    x = np.concatenate([[0.0], np.cumsum(2 * R + gaps)])
+    pos = np.c_[x, np.zeros(len(x))]
+    ang = np.zeros(len(x))
+    assert contacts_by_gap(g, pos, ang, tol=tol).tolist() == [[0, 1], [1, 2]]
+    assert contacts_by_gap(g, pos, ang, tol=1.0005 * 1.001 * tol).tolist() == [[0, 1], [1, 2], [2, 3]]
+    no_pairs = np.zeros((0, 2), dtype=np.int64)
+    m = measure_packing(g, pos, ang, no_pairs, rve_diameter=1000.0, gap_tol=tol)
+    assert m.Z_geometric == pytest.approx(4 / 5) and m.Z == 0.0
+    assert m.rattlers == 5 and m.rattlers_geometric == 4  # grain 1 has 2 geometric contacts
+    assert (m.pairs_engine_only, m.pairs_geometric_only) == (0, 2)
+    assert default_gap_tol(g) == pytest.approx(1e-3 * g.equivalent_diameter)
+    with pytest.raises(UserError, match="tolerance"):
+        measure_packing(g, pos, ang, no_pairs, gap_tol=float("nan"))

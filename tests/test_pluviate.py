@@ -160,10 +160,14 @@ def test_ellipse_study_outputs_from_stored_pours(tmp_path) -> None:
 
 # =============================================================================== with the engine
 def test_bad_inputs_give_clear_errors(shape_csv, tmp_path) -> None:
+    """Each bad argument: exit 2, one `error:` line, before any work (no output folder made)."""
     cases = [
         (["--shape", str(shape_csv), "--preset", "nope"], "unknown preset"),
         (["--shape", str(shape_csv), "--n", "0"], "--n must be at least 1"),
         (["--shape", str(tmp_path / "missing.csv")], "not found"),
+        (["--shape", str(shape_csv), "--rve-diameter", "-3"], "--rve-diameter must be a positive"),
+        (["--shape", str(shape_csv), "--box", "20,60", "--rve-diameter", "25"], "cannot fit in a 20 m"),
+        (["--shape", str(shape_csv), "--t-max", "nan"], "--t-max must be a positive"),
     ]
     for args, message in cases:
         p = cli("pluviate", *args, "--out", str(tmp_path / "o"))
@@ -171,6 +175,7 @@ def test_bad_inputs_give_clear_errors(shape_csv, tmp_path) -> None:
         lines = p.stderr.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith("error:") and message in lines[0], p.stderr
         assert "Traceback" not in p.stderr
+        assert not (tmp_path / "o").exists(), args
 
 
 def test_pluviate_end_to_end(shape_csv, tmp_path) -> None:
@@ -190,9 +195,29 @@ def test_pluviate_end_to_end(shape_csv, tmp_path) -> None:
         "seed",
         "at_rest",
         "phi_clipped",
+        # issue 13 (Z) and issue 18 (RVE inside the packing)
+        "Z_no_rattlers",
+        "Z_geometric",
+        "Z_geometric_no_rattlers",
+        "rattlers",
+        "rattler_fraction",
+        "gap_tol",
+        "gap_tol_source",
+        "pairs_disagree",
+        "rve_inside",
+        "rve_miss_m",
+        "rve_sizing",
     ):
         assert key in res, key
     assert res["n_grains"] == 30 and res["preset"] == "fast" and res["seed"] == 3
+    assert res["rve_sizing"] == "given" and res["rve_diameter"] == 10.0  # --rve-diameter 10: kept
+    assert res["gap_tol"] > 0 and res["gap_tol_source"] in ("engine", "fallback")
+    assert 0 <= res["rattlers"] <= res["n_in_rve"]
+    # Not inside <=> exactly one warning line on stderr saying so (TINY's 10 m circle over an
+    # 11 m pile is at the edge: either way the output must agree with the result).
+    warned = [ln for ln in p.stderr.splitlines() if ln.startswith("warning: the RVE circle")]
+    assert len(warned) == (0 if res["rve_inside"] else 1), p.stderr
+    assert (res["rve_miss_m"] > 0) == (not res["rve_inside"])
     assert res["steps"] > 0 and 0 < res["sim_time_s"] <= 20.0 + 1e-6
     assert json.loads(p.stdout)["phi"] == res["phi"]
     info = read_recording(out / "packing.rrd")
@@ -220,6 +245,8 @@ def test_small_pile_measure_is_finite_in_range_and_repeatable(small_pile) -> Non
     assert first["n_in_rve"] > 3
     for key in ("phi", "phi_clipped", "Z", "n_in_rve", "steps", "sim_time_s", "at_rest"):
         assert first[key] == again[key], key  # same seed on CPU -> the same packing
+    # The geometric cross-check of Z on a real (tiny, fast-preset) pile: same order as Z.
+    assert 0.0 < first["Z_geometric"] < 6.0 and not first["Z_no_rattlers"] < first["Z"]
 
 
 def test_repeats_average_and_spread(shape_csv, tmp_path) -> None:

@@ -269,24 +269,43 @@ def pluviate(
         0.2, "--record-every", help="Simulated seconds between recorded frames."
     ),
     box: str | None = typer.Option(
-        None, "--box", help="Box W,H in m (default 108,402; the paper's VAE runs: 64,402)."
+        None,
+        "--box",
+        help="Box W,H in m (default: sized for --n, the paper's 108,402 at 900 grains and narrowed by "
+        "sqrt(n/900) below; the paper's VAE runs: 64,402).",
     ),
     t_max: float = typer.Option(
         60.0, "--t-max", help="Stop after this much simulated time, s, if not at rest."
     ),
-    rve_diameter: float = typer.Option(50.0, "--rve-diameter", help="RVE circle diameter, m."),
+    rve_diameter: float | None = typer.Option(
+        None,
+        "--rve-diameter",
+        help="RVE circle diameter, m (default: sized with the box, 50 at 900 grains; a sized RVE that "
+        "leaves the settled pile is shrunk to fit, a given one is kept and flagged).",
+    ),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Progress bar on stderr."),
     out: Path = typer.Option(..., "--out", help="Output folder (result.json, packing.rrd)."),
 ) -> None:
-    """Pour grains into the box, let them settle, and measure phi and Z (DIR/result.json)."""
+    """Pour grains into the box, let them settle, and measure phi and Z (DIR/result.json).
+
+    The result says whether the RVE circle lies inside the settled packing (rve_inside) and how
+    it was sized (rve_sizing); a circle that leaves it is reported with one warning line on stderr.
+    """
+    import math
+
     from warpgrain.measure.inputs import load_shapes
-    from warpgrain.measure.run import run_repeats, write_json_atomic
+    from warpgrain.measure.run import check_t_max, run_repeats, write_json_atomic
+    from warpgrain.measure.scene import plan_scene
 
     if n < 1:
         raise UserError(f"--n must be at least 1 grain, got {n}")
     if repeats < 1:
         raise UserError(f"--repeats must be at least 1, got {repeats}")
     box_wh = _parse_box(box)
+    plan_scene(n, box_wh, rve_diameter)  # a bad or impossible RVE fails here, before any work
+    check_t_max(t_max)
+    if not (math.isfinite(record_every) and record_every > 0):
+        raise UserError(f"--record-every must be a positive number of seconds, got {record_every}")
     from warpgrain.sim import Box, get_preset
 
     get_preset(preset)  # unknown preset: a clear error before any work
@@ -325,7 +344,12 @@ def study_rve_cmd(
     preset: str = typer.Option("paper", "--preset", help="paper or fast."),
     seed: int = typer.Option(0, "--seed", help="Seed of pour 0; pour k uses seed + k."),
     d_max: float = typer.Option(80.0, "--d-max", help="Largest RVE diameter, m (1 m steps)."),
-    box: str | None = typer.Option(None, "--box", help="Box W,H in m (default 108,402)."),
+    box: str | None = typer.Option(
+        None,
+        "--box",
+        help="Box W,H in m (default: sized for --n, the paper's 108,402 at 900 grains and narrowed by "
+        "sqrt(n/900) below).",
+    ),
     t_max: float = typer.Option(60.0, "--t-max", help="Simulated seconds at most per pour."),
     device: str = typer.Option("cpu", "--device", help="Warp device."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Progress bar on stderr."),
@@ -356,8 +380,18 @@ def study_ellipses_cmd(
     n: int = typer.Option(900, "--n", help="Grains per pour."),
     preset: str = typer.Option("paper", "--preset", help="paper or fast (friction is set to 0)."),
     seed: int = typer.Option(0, "--seed", help="Seed of repeat 0; repeat i uses seed + i."),
-    box: str | None = typer.Option(None, "--box", help="Box W,H in m (default 108,402)."),
-    rve_diameter: float = typer.Option(50.0, "--rve-diameter", help="RVE circle diameter, m."),
+    box: str | None = typer.Option(
+        None,
+        "--box",
+        help="Box W,H in m (default: sized for --n, the paper's 108,402 at 900 grains and narrowed by "
+        "sqrt(n/900) below).",
+    ),
+    rve_diameter: float | None = typer.Option(
+        None,
+        "--rve-diameter",
+        help="RVE circle diameter, m (default: sized with the box, 50 at 900 grains; a sized RVE that "
+        "leaves the settled pile is shrunk to fit, a given one is kept and flagged).",
+    ),
     t_max: float = typer.Option(60.0, "--t-max", help="Simulated seconds at most per pour."),
     device: str = typer.Option("cpu", "--device", help="Warp device."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Progress bar on stderr."),
@@ -570,12 +604,17 @@ def sweep_rca(
     Each finished pour is one row in the store; rerunning the same command runs only what is
     missing (after a crash, Ctrl-C, or a killed job). Prints a JSON summary.
     """
+    from warpgrain.measure.scene import plan_scene
     from warpgrain.sweep.rca import RCASweep, run_rca_sweep
 
+    # Checked before any work (a non-positive RVE, or one as wide as the box, is refused). The box
+    # and RVE stay as given: `RCASweep`'s defaults (108,402 and 50 m at any n) key the stores, so
+    # sizing them by n here would split a sweep between its Python and command-line runs.
+    scene = plan_scene(n, _sweep_floats(box, "--box", 2) or None, rve_diameter)
     spec = RCASweep(
         library=str(library), realisations=realisations, min_realisations=min_realisations,
         repeats=repeats, n=n, preset=preset, seed=seed, device=device, dtype=dtype,
-        box=_sweep_floats(box, "--box", 2), rve_diameter=rve_diameter, t_max=t_max,
+        box=scene.box, rve_diameter=scene.rve_diameter, t_max=t_max,
         R=_sweep_floats(R, "--R"), C=_sweep_floats(C, "--C"), A=_sweep_floats(A, "--A"),
     )
     spec.material()  # an unknown preset fails here, before any work

@@ -10,6 +10,21 @@ grains of the RVE (see `warpgrain.measure.rve`),
 
 Z is the mean, over the RVE's grains, of the number of *distinct other grains* each one touches
 (walls do not count; a grain touching no one counts as 0, so rattlers pull Z down, as in the paper).
+Contacts are the pairs that exchange a force (the engine's ``solver.contact_pairs``). A *rattler* is
+a grain with fewer than 2 contacts (DESIGN.md); ``Z_no_rattlers`` is the mean over the RVE grains
+that are not rattlers, each with all its contacts (its contacts with rattlers included), which is
+Thornton's "mechanical coordination number" (2C - N1) / (N - N0 - N1) restricted to the RVE.
+
+Cross-check of Z (as `phi_clipped` is of phi): the same statistics from a purely geometric count,
+the pairs whose exact placed polygons are closer than ``gap_tol`` m (`contacts_by_gap`), and the
+number of pairs (with at least one RVE grain) on which the two counts disagree. The tolerance is
+the engine's bound on the error of its penetration depth near a surface (``Solver.contact_tolerance``)
+when the run layer knows it, else `default_gap_tol`. Geometric pairs with a gap in (0, gap_tol]
+may be true near-misses the engine rightly ignores, so ``Z_geometric`` is an upper reading and the
+disagreement says how much of Z hangs on contacts lighter than the engine's resolution.
+
+RVE inside the packing (DESIGN.md): `rve_fit` checks that the circle lies below the free surface
+and inside the walls; `measure_packing` reports ``rve_inside`` and by how much it misses.
 
 Nothing here knows about the simulator: a packing is a list of grain shapes (`Grain`, one per
 grain *type*), the type of each grain, and each grain's pose. The engine's output plugs straight in
@@ -372,6 +387,187 @@ def contacts_by_gap(
     return out[np.lexsort((out[:, 1], out[:, 0]))]
 
 
+RATTLER_CONTACTS = 2
+"""A grain with fewer contacts than this (with other grains; walls do not count) is a rattler
+(DESIGN.md): it carries no load through the packing, at most leans on one neighbour."""
+GAP_TOL_FRACTION = 1e-3
+"""`default_gap_tol` = this x the smallest equivalent diameter of the grain types: the fallback
+gap tolerance of the geometric contact count when the engine does not state its own bound
+(``Solver.contact_tolerance``). At the paper's 2.76 m grains it is 2.8 mm, the order of the
+level set's interpolation error on a curved surface at h = d / 40 (h^2 / 8R ~ 0.4 mm) times a
+safety factor, and far above the static overlaps at the paper's stiffness (1e-6 .. 1e-4 m)."""
+
+
+def rattler_mask(degree: np.ndarray) -> np.ndarray:
+    """(n,) bool: grains with fewer than `RATTLER_CONTACTS` contacts; ``degree`` (n,) int contacts each."""
+    return np.asarray(degree).reshape(-1) < RATTLER_CONTACTS
+
+
+@dataclass(frozen=True)
+class CoordinationStats:
+    """Z and its rattlers over a set of member grains (see the module docstring)."""
+
+    Z: float
+    """Mean number of distinct grains touched, over all members (NaN: no members)."""
+    Z_no_rattlers: float
+    """The same mean over the members that are not rattlers (NaN: every member is a rattler)."""
+    rattlers: int
+    """Members with fewer than `RATTLER_CONTACTS` contacts."""
+    rattler_fraction: float
+    """rattlers / members (NaN: no members)."""
+
+
+def coordination_stats(degree: np.ndarray, members: np.ndarray | None = None) -> CoordinationStats:
+    """Z, Z without rattlers, rattler count and fraction from per-grain contact counts.
+
+    ``degree`` (n,) int: distinct other grains each grain touches (`contact_degree`); ``members``
+    (n,) bool: the grains averaged over (the RVE's; None = all). Contacts with non-members count.
+    """
+    deg = np.asarray(degree, dtype=np.int64).reshape(-1)
+    sel = deg if members is None else deg[np.asarray(members, dtype=bool).reshape(-1)]
+    if len(sel) == 0:
+        return CoordinationStats(float("nan"), float("nan"), 0, float("nan"))
+    rattle = rattler_mask(sel)
+    keep = sel[~rattle]
+    return CoordinationStats(
+        Z=float(sel.mean()),
+        Z_no_rattlers=float(keep.mean()) if len(keep) else float("nan"),
+        rattlers=int(np.count_nonzero(rattle)),
+        rattler_fraction=float(np.count_nonzero(rattle) / len(sel)),
+    )
+
+
+def default_gap_tol(grains: Sequence[Grain] | Grain) -> float:
+    """Fallback gap tolerance, m: `GAP_TOL_FRACTION` x the smallest equivalent diameter of ``grains``."""
+    types = [grains] if isinstance(grains, Grain) else list(grains)
+    return GAP_TOL_FRACTION * min(g.equivalent_diameter for g in types)
+
+
+def pair_disagreement(
+    pairs_a: np.ndarray, pairs_b: np.ndarray, n_grains: int, members: np.ndarray | None = None
+) -> tuple[int, int]:
+    """(pairs only in a, pairs only in b): distinct grain pairs, of (m, 2) int contact lists, that one
+    count has and the other lacks, among pairs with at least one grain in ``members`` ((n,) bool;
+    None = all). Wall rows and duplicates are dropped first (`unique_pairs`)."""
+
+    def keys(pairs: np.ndarray) -> np.ndarray:
+        p = unique_pairs(pairs, n_grains)
+        if members is not None:
+            mem = np.asarray(members, dtype=bool).reshape(-1)
+            p = p[mem[p[:, 0]] | mem[p[:, 1]]]
+        return p[:, 0] * np.int64(n_grains) + p[:, 1]
+
+    a, b = keys(pairs_a), keys(pairs_b)
+    return len(np.setdiff1d(a, b)), len(np.setdiff1d(b, a))
+
+
+# =============================================================================== RVE inside the packing
+def free_surface(
+    positions: np.ndarray, x: np.ndarray, half_width: float, max_gap: float
+) -> np.ndarray:
+    """Height of the packing's free surface above each ``x`` (k,) m, as a grain-centroid height (m).
+
+    For each x, the centroids ``positions`` (n, 2) m within ``half_width`` m of it are sorted by
+    height and climbed from the bottom; the surface is the last centroid before the first vertical
+    gap wider than ``max_gap`` m (or the highest one). Why not the plain maximum: a grain still
+    bouncing or perched above the pile would lift it; why not a percentile: it sits below the
+    top by a fixed share of the pile's depth. Inside a packing, centroids in a window two grains
+    wide are never more than about a grain apart in height, so a gap of two grain sizes means
+    empty space. Returns (k,) float64 m; NaN where no centroid is within reach.
+    """
+    pos = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
+    xq = np.asarray(x, dtype=np.float64).reshape(-1)
+    out = np.full(len(xq), np.nan)
+    for k, xk in enumerate(xq):  # k ~ tens of columns; each a vectorised pass over the grains
+        ys = np.sort(pos[np.abs(pos[:, 0] - xk) <= half_width, 1])
+        if len(ys) == 0:
+            continue
+        jumps = np.flatnonzero(np.diff(ys) > max_gap)
+        out[k] = ys[jumps[0]] if len(jumps) else ys[-1]
+    return out
+
+
+@dataclass(frozen=True)
+class RveFit:
+    """Where an RVE circle stands against the packing's boundary (`rve_fit`)."""
+
+    inside: bool
+    """The circle lies below the free surface and inside the walls (or, without walls, within the
+    centroids' extent on the sides and below)."""
+    margin: float
+    """m: smallest clearance between the circle and that boundary; negative = it crosses it."""
+    miss: float
+    """m: max(0, -margin), how far the circle reaches beyond the packing at its worst point."""
+    limit: str
+    """The boundary that sets ``margin``: "free surface", "floor", "wall" or "edge"."""
+    surface_height: float
+    """m: the free-surface height (a centroid height, see `free_surface`) above the centre."""
+
+
+def rve_fit(
+    positions: np.ndarray,
+    reach: np.ndarray | float,
+    center: np.ndarray,
+    diameter: float,
+    walls: Sequence[Wall] | None = None,
+) -> RveFit:
+    """Does the RVE circle (``center`` (2,) m, ``diameter`` m) lie inside the packing?
+
+    ``positions`` (n, 2) m grain centroids; ``reach`` (n,) or scalar m, grains' bounding radii
+    (they set the surface's column width and gap rule). Free surface: at x every ~half grain across
+    the circle, its upper arc must stay below `free_surface` (the top centroids, so the circle's top
+    is at least a grain radius inside the solid). Walls (given): the circle's distance to each wall
+    line >= its radius (the floor is a wall). Without walls, the sides and bottom are the centroids'
+    extent. The clearance in the vertical (surface) or normal (walls) direction, m.
+    """
+    pos = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
+    size = float(np.max(reach))  # a grain's bounding radius, m
+    ctr = np.asarray(center, dtype=np.float64).reshape(2)
+    r = 0.5 * float(diameter)
+    k = 2 * max(1, int(np.ceil(r / size))) + 1  # odd: the middle sample is the centre's x
+    dx = np.linspace(-r, r, k)
+    arc = ctr[1] + np.sqrt(np.maximum(r * r - dx * dx, 0.0))
+    surf = free_surface(pos, ctr[0] + dx, half_width=2.0 * size, max_gap=4.0 * size)
+    surf = np.where(np.isnan(surf), pos[:, 1].min(), surf)  # no grain there: nothing to stand under
+    limits: list[tuple[float, str]] = [(float(np.min(surf - arc)), "free surface")]
+    if walls:
+        for (px, py), (nx, ny) in walls:
+            nrm = np.array([nx, ny], dtype=np.float64)
+            nrm /= np.linalg.norm(nrm)
+            d = float((ctr - np.array([px, py])) @ nrm)
+            limits.append((d - r, "floor" if nrm[1] > 0.7 else "wall"))
+    else:
+        lo, hi = pos.min(axis=0), pos.max(axis=0)
+        limits += [(ctr[0] - r - lo[0], "edge"), (hi[0] - ctr[0] - r, "edge"), (ctr[1] - r - lo[1], "edge")]
+    margin, limit = min(limits, key=lambda t: t[0])
+    return RveFit(
+        inside=bool(margin >= 0.0),
+        margin=float(margin),
+        miss=float(max(0.0, -margin)),
+        limit=limit,
+        surface_height=float(surf[k // 2]),
+    )
+
+
+def largest_inside_diameter(
+    positions: np.ndarray,
+    reach: np.ndarray | float,
+    center: np.ndarray,
+    d_max: float,
+    walls: Sequence[Wall] | None = None,
+) -> float:
+    """The largest RVE diameter (m, <= ``d_max``) about ``center`` that `rve_fit` finds inside; 0.0
+    when none is. Bisection to 1e-3 of ``d_max``: a smaller circle about the same centre is inside
+    a larger one, so being inside is monotone in the diameter."""
+    if rve_fit(positions, reach, center, d_max, walls).inside:
+        return float(d_max)
+    lo, hi = 0.0, float(d_max)
+    while hi - lo > 1e-3 * d_max:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if rve_fit(positions, reach, center, mid, walls).inside else (lo, mid)
+    return lo
+
+
 # =============================================================================== all at once
 @dataclass(frozen=True)
 class PackingMeasurement:
@@ -382,7 +578,13 @@ class PackingMeasurement:
     phi_clipped: float
     """Cross-check: solid area inside the RVE circle / circle area."""
     Z: float
-    """Mean number of distinct grains touched by each RVE grain."""
+    """Mean number of distinct grains touched by each RVE grain (the paper's; contacts = ``pairs``)."""
+    Z_no_rattlers: float
+    """Z over the RVE grains that are not rattlers (NaN if all are)."""
+    Z_geometric: float
+    """Cross-check: Z counting pairs whose exact polygons are within ``gap_tol``."""
+    Z_geometric_no_rattlers: float
+    """Z_geometric over the RVE grains that are not rattlers by the geometric count."""
     n_grains: int
     """Grains in the packing."""
     n_in_rve: int
@@ -392,11 +594,33 @@ class PackingMeasurement:
     n_open: int
     """RVE grains left out of phi because their cell faces empty space."""
     rattlers: int
-    """RVE grains touching no other grain."""
+    """RVE grains with fewer than 2 contacts (walls do not count)."""
+    rattler_fraction: float
+    """rattlers / n_in_rve."""
+    rattlers_geometric: int
+    """RVE grains with fewer than 2 geometric contacts."""
+    gap_tol: float
+    """m: gap below which two polygons count as touching in the geometric count."""
+    pairs_disagree: int
+    """Grain pairs (at least one in the RVE) in one contact count but not the other."""
+    pairs_engine_only: int
+    """Of those, pairs in ``pairs`` whose polygons are farther apart than ``gap_tol``."""
+    pairs_geometric_only: int
+    """Of those, pairs within ``gap_tol`` that ``pairs`` lacks."""
     rve_center: tuple[float, float]
     """Centre of the RVE circle, m."""
     rve_diameter: float
     """Diameter of the RVE circle, m."""
+    rve_inside: bool
+    """The RVE circle lies inside the packing (`rve_fit`); if not, phi and Z are not bulk values."""
+    rve_miss_m: float
+    """m: how far the circle reaches beyond the packing (0 when inside)."""
+    rve_margin_m: float
+    """m: signed clearance to the packing's boundary (negative = crosses it)."""
+    rve_limit: str
+    """The boundary closest to (or crossed by) the circle: free surface, floor, wall or edge."""
+    surface_height_m: float
+    """m: free-surface height (top centroids) above the RVE centre."""
 
     def as_dict(self) -> dict:
         """Plain-Python dict (floats, ints, lists) for JSON."""
@@ -416,19 +640,25 @@ def measure_packing(
     center: np.ndarray | None = None,
     walls: Sequence[Wall] | None = None,
     surface_spacing: float | None = None,
+    gap_tol: float | None = None,
 ) -> PackingMeasurement:
-    """phi (both ways) and Z of a packing in the RVE circle.
+    """phi (both ways) and Z (force contacts and geometric) of a packing in the RVE circle.
 
     ``grains``: the grain types (one `Grain`, or a list indexed by ``type_of_grain`` (n,) int);
     ``positions`` (n, 2) m and ``angles`` (n,) rad: each grain's centroid and rotation from its
-    local frame; ``pairs`` (m, 2) int: grain pairs in contact (wall rows, with an index outside
-    [0, n), are ignored); ``rve_diameter`` m (DESIGN.md: 50); ``center`` (2,) m, default the mean
-    centroid; ``walls`` the box's wall lines (see `box_walls`), so cells of grains on a wall stop
-    at the wall; ``surface_spacing`` m, None = the grains' DEM nodes.
+    local frame; ``pairs`` (m, 2) int: grain pairs in contact, i.e. exchanging a force (wall rows,
+    with an index outside [0, n), are ignored); ``rve_diameter`` m (DESIGN.md: 50); ``center``
+    (2,) m, default the mean centroid; ``walls`` the box's wall lines (see `box_walls`), so cells
+    of grains on a wall stop at the wall and the RVE is checked against them; ``surface_spacing``
+    m, None = the grains' DEM nodes; ``gap_tol`` m, the geometric count's tolerance (None =
+    `default_gap_tol`).
     """
     types, pos, ang, tog = _as_packing(grains, positions, angles, type_of_grain)
     if not (np.isfinite(rve_diameter) and rve_diameter > 0):
         raise UserError(f"RVE diameter must be a positive length in m, got {rve_diameter}")
+    tol = default_gap_tol(types) if gap_tol is None else float(gap_tol)
+    if not (np.isfinite(tol) and tol >= 0):
+        raise UserError(f"contact gap tolerance must be >= 0 m, got {gap_tol}")
     ctr = rve_center(pos) if center is None else np.asarray(center, dtype=np.float64).reshape(2)
     inside = in_circle(pos, ctr, rve_diameter)
     phi, n_phi, n_open = phi_voronoi(
@@ -441,17 +671,41 @@ def measure_packing(
         walls=walls,
         surface_spacing=surface_spacing,
     )
-    deg = contact_degree(pairs, len(pos))
-    z = float(deg[inside].mean()) if np.any(inside) else float("nan")
+    n = len(pos)
+    deg = contact_degree(pairs, n)
+    force = coordination_stats(deg, inside)
+    # Geometric count only where it can matter: the RVE grains and every grain that could touch one.
+    reach = np.array([g.bounding_radius for g in types])[tog]
+    near = np.flatnonzero(np.hypot(*(pos - ctr).T) < 0.5 * rve_diameter + 2.0 * reach.max() + tol)
+    geo_pairs = np.zeros((0, 2), dtype=np.int64)
+    if len(near) > 1:
+        geo_pairs = near[contacts_by_gap(types, pos[near], ang[near], tol, tog[near])]
+    geo = coordination_stats(contact_degree(geo_pairs, n), inside)
+    engine_only, geometric_only = pair_disagreement(pairs, geo_pairs, n, inside)
+    fit = rve_fit(pos, reach, ctr, rve_diameter, walls)
     return PackingMeasurement(
         phi=phi,
         phi_clipped=phi_clipped(types, pos, ang, tog, rve_diameter=rve_diameter, center=ctr),
-        Z=z,
-        n_grains=len(pos),
+        Z=force.Z,
+        Z_no_rattlers=force.Z_no_rattlers,
+        Z_geometric=geo.Z,
+        Z_geometric_no_rattlers=geo.Z_no_rattlers,
+        n_grains=n,
         n_in_rve=int(np.count_nonzero(inside)),
         n_phi=n_phi,
         n_open=n_open,
-        rattlers=int(np.count_nonzero(inside & (deg == 0))),
+        rattlers=force.rattlers,
+        rattler_fraction=force.rattler_fraction,
+        rattlers_geometric=geo.rattlers,
+        gap_tol=tol,
+        pairs_disagree=engine_only + geometric_only,
+        pairs_engine_only=engine_only,
+        pairs_geometric_only=geometric_only,
         rve_center=(float(ctr[0]), float(ctr[1])),
         rve_diameter=float(rve_diameter),
+        rve_inside=fit.inside,
+        rve_miss_m=fit.miss,
+        rve_margin_m=fit.margin,
+        rve_limit=fit.limit,
+        surface_height_m=fit.surface_height,
     )

@@ -9,13 +9,27 @@ solver says it is at rest (or ``t_max`` runs out), and measures phi and Z in the
 (`warpgrain.measure.packing.measure_packing`, walls taken from the model). With ``record_path`` it
 writes a rerun recording of the pour (`warpgrain.record.Recorder`).
 
-Result keys (``run_pluviation``): ``phi`` (Voronoi, the paper's), ``phi_clipped`` (cross-check),
-``Z``, ``n_grains``, ``n_in_rve``, ``n_phi``, ``n_open``, ``rattlers``, ``rve_center``,
-``rve_diameter``, ``max_speed`` / ``p99_speed`` (m/s, fastest boundary point of a grain: the
-largest and the 99th percentile over grains), ``kinetic_energy`` (J/m, final), ``steps``,
-``sim_time_s``, ``wall_s``, ``dt``, ``steps_per_s``, ``at_rest``, ``stop_reason``, ``preset``,
-``seed``, ``device``, ``n_types``, ``box``, and ``record`` (path or None). A blow-up raises
+Result keys (``run_pluviation``): every field of `warpgrain.measure.packing.PackingMeasurement`
+(``phi`` (Voronoi, the paper's), ``phi_clipped`` (cross-check), ``Z`` (force contacts, all RVE
+grains), ``Z_no_rattlers``, ``Z_geometric`` and ``Z_geometric_no_rattlers`` (cross-check from exact
+polygon gaps), ``n_grains``, ``n_in_rve``, ``n_phi``, ``n_open``, ``rattlers``,
+``rattler_fraction``, ``rattlers_geometric``, ``gap_tol``, ``pairs_disagree`` /
+``pairs_engine_only`` / ``pairs_geometric_only``, ``rve_center``, ``rve_diameter``, ``rve_inside``,
+``rve_miss_m``, ``rve_margin_m``, ``rve_limit``, ``surface_height_m``), then ``gap_tol_source``
+("engine": the solver's ``contact_tolerance``; "fallback": `default_gap_tol`), ``rve_sizing`` (see
+`warpgrain.measure.scene.SIZINGS`), ``rve_diameter_planned``, ``scene`` (the reference scene of the
+sizing law), ``max_speed`` / ``p99_speed`` (m/s, fastest boundary point of a grain: the largest and
+the 99th percentile over grains), ``kinetic_energy`` (J/m, final), ``steps``, ``sim_time_s``,
+``wall_s``, ``dt``, ``steps_per_s``, ``at_rest``, ``stop_reason``, ``preset``, ``seed``,
+``device``, ``n_types``, ``box``, and ``record`` (path or None). A blow-up raises
 `warpgrain.sim.SimulationUnstable`; it never returns numbers.
+
+The scene (box and RVE) is sized by the number of grains (`warpgrain.measure.scene`) unless the
+caller gives it. A measurement whose RVE circle leaves the settled packing (above the free surface,
+through a wall) is never silent: when the RVE was sized by the law, it is shrunk about the same
+centre to the largest circle inside the packing (``rve_sizing`` "shrunk"); when the caller gave the
+diameter, or the circle would hold fewer than `MIN_SHRUNK_RVE_DIAMETERS` grain diameters, it is
+kept, ``rve_inside`` is false and one ``warning:`` line on stderr says by how much it misses.
 """
 
 from __future__ import annotations
@@ -23,6 +37,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -31,7 +46,8 @@ from typing import Any
 import numpy as np
 
 from warpgrain.errors import UserError
-from warpgrain.measure.packing import Wall, measure_packing
+from warpgrain.measure.packing import Wall, largest_inside_diameter, measure_packing
+from warpgrain.measure.scene import RCA_SCENE, SceneRef, plan_scene
 from warpgrain.shape.grain import Grain
 
 DEFAULT_T_MAX = 60.0
@@ -39,6 +55,10 @@ DEFAULT_T_MAX = 60.0
 The paper's 900-grain pour settles in about 20 s."""
 DEFAULT_RECORD_INTERVAL = 0.2
 """Simulated seconds between recorded frames (100 frames for a 20 s pour: about 2 MB at 900 grains)."""
+MIN_SHRUNK_RVE_DIAMETERS = 4.0
+"""A sized RVE that left the packing is shrunk only if the largest circle inside is at least this
+many (mean equivalent) grain diameters across: about 13 grains at phi 0.8; a smaller circle is
+no sample of the packing, so the planned one is kept and flagged instead."""
 
 
 def _walls_of(model: Any) -> list[Wall] | None:
@@ -106,12 +126,15 @@ def run_pluviation(
     progress: bool = False,
     *,
     t_max: float = DEFAULT_T_MAX,
-    rve_diameter: float = 50.0,
+    rve_diameter: float | None = None,
     record_interval: float = DEFAULT_RECORD_INTERVAL,
     counts: Sequence[int] | None = None,
     dtype: str = "float32",
     dt: float | None = None,
     keep_packing: bool = False,
+    scene_ref: SceneRef = RCA_SCENE,
+    fit_rve: bool = True,
+    warn: bool = True,
 ) -> dict[str, Any]:
     """Pour ``n`` grains into the box, let them settle, and measure the packing.
 
@@ -119,15 +142,19 @@ def run_pluviation(
     ``grain.scaled_to_area(6.0)``); ``counts``: grains of each shape (default: as equal as the
     engine makes them); ``preset``: "paper" (Table 3), "fast", or a material object (e.g.
     ``dataclasses.replace(get_preset("paper"), mu=0.0)``); ``seed``: the gas state's seed;
-    ``device``: a Warp device ("cpu", "cuda"); ``box``: a `warpgrain.sim.Box` (default the
-    engine's, the paper's 108 x 402 m); ``record_path``: write a .rrd there (a frame every
+    ``device``: a Warp device ("cpu", "cuda"); ``box``: a `warpgrain.sim.Box` or (width, height)
+    m (default: sized for ``n`` by `warpgrain.measure.scene.plan_scene` from ``scene_ref``, the
+    paper's 108 x 402 m at 900 grains); ``record_path``: write a .rrd there (a frame every
     ``record_interval`` s of simulated time, the final state always); ``progress``: tqdm bar over
-    simulated time on stderr; ``t_max``: s of simulated time at most; ``rve_diameter``: m;
-    ``keep_packing``: also return the final ``positions`` (n, 2), ``angles`` (n,), ``pairs`` (m, 2)
-    and ``type_of_grain`` (n,) as numpy arrays under ``"packing"`` (not JSON-ready).
-    Returns the dict described in the module docstring.
+    simulated time on stderr; ``t_max``: s of simulated time at most; ``rve_diameter``: m (default
+    sized with the box); ``keep_packing``: also return the final ``positions`` (n, 2), ``angles``
+    (n,), ``pairs`` (m, 2) and ``type_of_grain`` (n,) as numpy arrays under ``"packing"`` (not
+    JSON-ready); ``fit_rve``: shrink a sized RVE that left the packing (see the module docstring;
+    False keeps it and flags it, as the optimiser does so its stored results stay comparable);
+    ``warn``: print the one-line warning when the RVE is not inside. Every argument is checked
+    before the pour. Returns the dict described in the module docstring.
     """
-    from warpgrain.sim import Solver
+    from warpgrain.sim import Box, Solver
     from warpgrain.sim.scenes import pluviation
 
     types = [shapes] if isinstance(shapes, Grain) else list(shapes)
@@ -135,12 +162,14 @@ def run_pluviation(
         raise UserError("give at least one grain shape")
     if int(n) < 1:
         raise UserError(f"--n must be at least 1 grain, got {n}")
-    if not (math.isfinite(t_max) and t_max > 0):
-        raise UserError(f"t_max must be a positive number of seconds, got {t_max}")
+    check_t_max(t_max)
+    box_wh = None if box is None else (_box_tuple(box) if hasattr(box, "width") else tuple(box))
+    size = plan_scene(int(n), box_wh, rve_diameter, scene_ref)  # refuses a bad RVE before the pour
+    rve_planned = size.rve_diameter
     name, params = resolve_params(preset)
     kwargs: dict[str, Any] = {"seed": int(seed), "params": params, "device": device, "dtype": dtype}
-    if box is not None:
-        kwargs["box"] = box
+    # A Box the caller made is passed on as is (it may carry more than width and height).
+    kwargs["box"] = box if hasattr(box, "width") else Box(*size.box)
     if counts is not None:
         kwargs["counts"] = list(counts)
     wall0 = time.perf_counter()
@@ -197,15 +226,27 @@ def run_pluviation(
         )
         snap = state.numpy()
         pairs = np.asarray(solver.contact_pairs(state), dtype=np.int64).reshape(-1, 2)
-        m = measure_packing(
-            mtypes,
-            snap["positions"],
-            snap["angles"],
-            pairs,
-            tog,
-            rve_diameter=rve_diameter,
-            walls=_walls_of(model),
-        )
+        gap_tol = engine_contact_tolerance(solver)
+        walls = _walls_of(model)
+
+        def measure(diameter: float) -> Any:
+            return measure_packing(
+                mtypes,
+                snap["positions"],
+                snap["angles"],
+                pairs,
+                tog,
+                rve_diameter=diameter,
+                walls=walls,
+                gap_tol=gap_tol,
+            )
+
+        m = measure(rve_planned)
+        sizing = size.sizing
+        if not m.rve_inside and size.rve_sized and fit_rve:
+            d_fit = shrunk_rve_diameter(mtypes, tog, snap["positions"], m.rve_center, rve_planned, walls)
+            if d_fit is not None:
+                m, sizing = measure(d_fit), "shrunk"
         if recorder is not None:
             frame(state, int(report.steps), float(report.sim_time_s), force=True)
             recorder.log_rve(m.rve_center, m.rve_diameter)
@@ -218,6 +259,10 @@ def run_pluviation(
     speed = np.hypot(*np.asarray(snap["velocities"]).T) + np.abs(np.asarray(snap["omegas"])) * reach
     result: dict[str, Any] = {
         **m.as_dict(),
+        "gap_tol_source": "engine" if gap_tol is not None else "fallback",
+        "rve_sizing": sizing,
+        "rve_diameter_planned": float(rve_planned),
+        "scene": scene_ref.name,
         "max_speed": float(speed.max()),
         "p99_speed": float(np.percentile(speed, 99)),
         "kinetic_energy": kinetic_energy(mtypes, tog, density, snap["velocities"], snap["omegas"]),
@@ -235,6 +280,8 @@ def run_pluviation(
         "box": list(_box_tuple(model.box)) if model.box is not None else None,
         "record": str(record_path) if record_path is not None else None,
     }
+    if warn and not result["rve_inside"]:
+        warn_rve_outside(result)
     if recorder is not None:
         recorder.log_summary(result)
         recorder.close()
@@ -248,18 +295,101 @@ def run_pluviation(
     return result
 
 
+def shrunk_rve_diameter(
+    types: Sequence[Grain],
+    type_of_grain: np.ndarray,
+    positions: np.ndarray,
+    center: Sequence[float],
+    planned: float,
+    walls: Sequence[Wall] | None = None,
+) -> float | None:
+    """The diameter (m) a sized RVE that left the packing is shrunk to, or None to keep it flagged.
+
+    The largest circle about the same ``center`` (2,) m, at most ``planned`` m, that lies inside
+    the packing (`warpgrain.measure.packing.largest_inside_diameter`; ``positions`` (n, 2) m,
+    ``type_of_grain`` (n,) int into ``types``), if it is at least `MIN_SHRUNK_RVE_DIAMETERS` mean
+    equivalent grain diameters across; None otherwise (too few grains to be a sample).
+    """
+    tog = np.asarray(type_of_grain, dtype=np.int64).reshape(-1)
+    reach = np.array([g.bounding_radius for g in types])[tog]
+    d_fit = largest_inside_diameter(positions, reach, np.asarray(center, dtype=np.float64), planned, walls)
+    d_grain = float(np.mean([g.equivalent_diameter for g in types]))
+    return d_fit if d_fit >= MIN_SHRUNK_RVE_DIAMETERS * d_grain else None
+
+
+def check_t_max(t_max: float) -> float:
+    """``t_max`` as a float, or a `UserError` unless it is a positive, finite number of seconds."""
+    try:
+        t = float(t_max)
+    except (TypeError, ValueError):
+        raise UserError(f"--t-max must be a positive number of seconds, got {t_max!r}") from None
+    if not (math.isfinite(t) and t > 0):
+        raise UserError(f"--t-max must be a positive number of seconds, got {t_max}")
+    return t
+
+
+def engine_contact_tolerance(solver: Any) -> float | None:
+    """The engine's bound on its penetration-depth error near a surface, m (``Solver.contact_tolerance``),
+    used as the geometric contact count's gap tolerance; None when the engine does not state one
+    (then `warpgrain.measure.packing.default_gap_tol` applies) or states no usable number."""
+    tol = getattr(solver, "contact_tolerance", None)
+    try:
+        tol = None if tol is None else float(tol)
+    except (TypeError, ValueError):
+        return None
+    return tol if tol is not None and math.isfinite(tol) and tol >= 0 else None
+
+
+def rve_warning(result: dict[str, Any]) -> str:
+    """The one-line stderr warning for a result whose RVE circle leaves the packing."""
+    cx, cy = result["rve_center"]
+    where = result["rve_limit"]
+    beyond = f"reaches {result['rve_miss_m']:.3g} m " + (
+        f"above the free surface (top grains at y = {result['surface_height_m']:.3g} m)"
+        if where == "free surface"
+        else f"through the {where}"
+    )
+    sizing = result.get("rve_sizing")
+    fix = (
+        "give a smaller --rve-diameter, or leave it out to size it with the box"
+        if sizing == "given"
+        else "pour more grains (this one is too small for a representative circle)"
+    )
+    return (
+        f"warning: the RVE circle (D = {result['rve_diameter']:g} m about ({cx:.3g}, {cy:.3g}) m) leaves "
+        f"the packing: it {beyond}; phi and Z are not bulk values (rve_inside false, rve_sizing "
+        f"{sizing}); {fix}"
+    )
+
+
+def warn_rve_outside(result: dict[str, Any]) -> None:
+    """Print `rve_warning` on stderr."""
+    print(rve_warning(result), file=sys.stderr, flush=True)
+
+
 def _one_repeat(args: tuple) -> dict[str, Any]:
     shapes, n, preset, seed, device, box, record_path, kwargs = args
     return run_pluviation(shapes, n, preset, seed, device, box, record_path, False, **kwargs)
 
 
-SUMMARY_KEYS = ("phi", "phi_clipped", "Z", "n_in_rve")
+SUMMARY_KEYS = (
+    "phi",
+    "phi_clipped",
+    "Z",
+    "n_in_rve",
+    "Z_no_rattlers",
+    "Z_geometric",
+    "Z_geometric_no_rattlers",
+    "rattler_fraction",
+    "pairs_disagree",
+)
 
 
 def summarize_repeats(runs: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    """Mean and (sample) standard deviation over repeats: ``{"phi_mean", "phi_std", ...}``."""
+    """Mean and (sample) standard deviation over repeats: ``{"phi_mean", "phi_std", ...}``, for the
+    `SUMMARY_KEYS` every run has."""
     out: dict[str, Any] = {}
-    for key in SUMMARY_KEYS:
+    for key in (k for k in SUMMARY_KEYS if all(k in r for r in runs)):
         vals = np.array([r[key] for r in runs], dtype=np.float64)
         out[f"{key}_mean"] = float(np.nanmean(vals)) if np.any(np.isfinite(vals)) else float("nan")
         out[f"{key}_std"] = float(np.nanstd(vals, ddof=1)) if np.count_nonzero(np.isfinite(vals)) > 1 else 0.0
@@ -293,14 +423,20 @@ def run_repeats(
     if int(n) < 1:
         raise UserError(f"--n must be at least 1 grain, got {n}")
     name, _ = resolve_params(preset)  # fail early on an unknown preset
+    check_t_max(kwargs.get("t_max", DEFAULT_T_MAX))
+    box_wh = None if box is None else (_box_tuple(box) if hasattr(box, "width") else tuple(box))
+    plan_scene(int(n), box_wh, kwargs.get("rve_diameter"), kwargs.get("scene_ref", RCA_SCENE))
     t0 = time.perf_counter()
+    # One warning for the whole call, not one per repeat (repeats may run in other processes).
+    kwargs = {**kwargs, "warn": False}
     jobs = [
         (shapes, n, preset, seed + i, device, box, record_path if i == 0 else None, kwargs)
         for i in range(repeats)
     ]
     workers = min(repeats, os.cpu_count() or 1) if workers is None else max(1, int(workers))
     if repeats == 1:
-        return run_pluviation(shapes, n, preset, seed, device, box, record_path, progress, **kwargs)
+        one = {**kwargs, "warn": True}
+        return run_pluviation(shapes, n, preset, seed, device, box, record_path, progress, **one)
     runs: list[dict[str, Any]]
     if workers == 1:
         runs = [_one_repeat(j) for j in _progress(jobs, progress)]
@@ -311,13 +447,22 @@ def run_repeats(
         # spawn, not fork: Warp's runtime does not survive a fork of an initialised process.
         with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
             runs = list(_progress(pool.map(_one_repeat, jobs), progress, total=repeats))
-    out: dict[str, Any] = {key: float(np.nanmean([r[key] for r in runs])) for key in SUMMARY_KEYS}
+    out: dict[str, Any] = {key: _nanmean([r[key] for r in runs]) for key in SUMMARY_KEYS}
     out.update(summarize_repeats(runs))
     first = runs[0]
+    outside = [r for r in runs if not r["rve_inside"]]
+    sizings = sorted({r["rve_sizing"] for r in runs})
     out.update(
         {
             "n_grains": first["n_grains"],
             "rve_diameter": first["rve_diameter"],
+            "rve_diameter_planned": first["rve_diameter_planned"],
+            "rve_inside": not outside,
+            "rve_miss_m": float(max(r["rve_miss_m"] for r in runs)),
+            "rve_sizing": sizings[0] if len(sizings) == 1 else ",".join(sizings),
+            "gap_tol": first["gap_tol"],
+            "gap_tol_source": first["gap_tol_source"],
+            "scene": first["scene"],
             "steps": int(sum(r["steps"] for r in runs)),
             "sim_time_s": float(sum(r["sim_time_s"] for r in runs)),
             "wall_s": time.perf_counter() - t0,
@@ -331,7 +476,16 @@ def run_repeats(
             "repeats": runs,
         }
     )
+    if outside:
+        worst = max(outside, key=lambda r: r["rve_miss_m"])
+        print(f"{rve_warning(worst)} [{len(outside)} of {repeats} repeats; worst: seed {worst['seed']}]",
+              file=sys.stderr, flush=True)
     return out
+
+
+def _nanmean(values: Sequence[float]) -> float:
+    vals = np.asarray(values, dtype=np.float64)
+    return float(np.nanmean(vals)) if np.any(np.isfinite(vals)) else float("nan")
 
 
 def _progress(it: Any, enabled: bool, total: int | None = None) -> Any:

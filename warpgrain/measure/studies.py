@@ -23,8 +23,9 @@ from typing import Any
 import numpy as np
 
 from warpgrain.errors import UserError
-from warpgrain.measure.run import material_with, run_pluviation, write_json_atomic
+from warpgrain.measure.run import check_t_max, material_with, run_pluviation, write_json_atomic
 from warpgrain.measure.rve import rve_diameters, z_against_diameter, z_fluctuation
+from warpgrain.measure.scene import plan_scene
 from warpgrain.shape.grain import Grain
 
 PAPER_ELLIPSE_A = (1.0, 0.9, 0.8, 0.7, 0.6, 0.5, 0.4, 0.3)
@@ -107,11 +108,16 @@ def study_rve(
     Writes OUT/runs/run_NN.npz (final positions, angles, contact pairs, types) and .json (the
     run's result), OUT/rve.csv (run, D_m, n_in_circle, Z, fluctuation) and OUT/rve.png. Pour k
     uses seed + k. Returns a summary dict (settings, files, the mean fluctuation for D >= 50 m).
+    ``box`` None: sized for ``n`` (`warpgrain.measure.scene`; the paper's 108 x 402 m at 900).
     """
     out = Path(out)
-    (out / "runs").mkdir(parents=True, exist_ok=True)
     if int(runs) < 1:
         raise UserError(f"--runs must be at least 1, got {runs}")
+    # Every argument is checked before a folder is made or a grain poured.
+    plan_scene(int(n), box)
+    check_t_max(t_max)
+    rve_diameters(d_max, step)
+    (out / "runs").mkdir(parents=True, exist_ok=True)
     settings = {
         "study": "rve",
         "n": int(n),
@@ -136,7 +142,10 @@ def study_rve(
         _savez_atomic(stem.with_suffix(".npz"), **pk)
         write_json_atomic(stem.with_suffix(".json"), {**res, "settings": settings})
         if log:
-            log(f"  phi={res['phi']:.4f} Z={res['Z']:.3f} at_rest={res['at_rest']} wall={res['wall_s']:.0f}s")
+            log(
+                f"  phi={res['phi']:.4f} Z={res['Z']:.3f} at_rest={res['at_rest']} "
+                f"rve_inside={res['rve_inside']} wall={res['wall_s']:.0f}s"
+            )
     return rve_outputs(out, d_max=d_max, step=step, runs=int(runs))
 
 
@@ -213,26 +222,29 @@ def study_ellipses(
     preset: str = "paper",
     seed: int = 0,
     box: tuple[float, float] | None = None,
-    rve_diameter: float = 50.0,
+    rve_diameter: float | None = None,
     t_max: float = 60.0,
     device: str = "cpu",
     progress: bool = False,
     log: Log | None = None,
 ) -> dict[str, Any]:
     """Fig. 8: frictionless (mu = 0) ellipses of area 6 m^2 for each aspect ratio, ``repeats``
-    pours each (repeat i uses seed + i, the same seeds for every A).
+    pours each (repeat i uses seed + i, the same seeds for every A). ``box`` and ``rve_diameter``
+    None: sized for ``n`` (`warpgrain.measure.scene`; the paper's 108 x 402 m and 50 m at 900).
 
     Writes OUT/runs/A0.70_r0.json ..., OUT/ellipses_runs.csv (one row per pour),
     OUT/ellipses.csv (A, phi_mean, phi_std, phi_clipped_mean, Z_mean, Z_std, n_runs, all_at_rest)
     and OUT/ellipses.png. Returns a summary dict.
     """
     out = Path(out)
-    (out / "runs").mkdir(parents=True, exist_ok=True)
     if int(repeats) < 1:
         raise UserError(f"--repeats must be at least 1, got {repeats}")
     aspects = [float(a) for a in aspects]
     for a in aspects:
         ellipse(a)  # validate before any long run
+    scene = plan_scene(int(n), box, rve_diameter)
+    check_t_max(t_max)
+    (out / "runs").mkdir(parents=True, exist_ok=True)
     settings = {
         "study": "ellipses",
         "n": int(n),
@@ -240,7 +252,8 @@ def study_ellipses(
         "mu": 0.0,
         "seed": int(seed),
         "box": list(box) if box else None,
-        "rve_diameter": float(rve_diameter),
+        # The planned diameter (the sized one when none was given): 50.0 at 900 grains, as before.
+        "rve_diameter": float(scene.rve_diameter),
         "t_max": float(t_max),
     }
     _check_settings(out, settings)
@@ -269,7 +282,8 @@ def study_ellipses(
             if log:
                 log(
                     f"  phi={res['phi']:.4f} (clipped {res['phi_clipped']:.4f}) Z={res['Z']:.3f} "
-                    f"at_rest={res['at_rest']} wall={res['wall_s']:.0f}s"
+                    f"(geometric {res['Z_geometric']:.3f}) at_rest={res['at_rest']} "
+                    f"rve_inside={res['rve_inside']} wall={res['wall_s']:.0f}s"
                 )
     return ellipse_outputs(out)
 
@@ -297,6 +311,12 @@ def ellipse_outputs(out: str | os.PathLike) -> dict[str, Any]:
         "steps",
         "sim_time_s",
         "wall_s",
+        # Added with the rattler / geometric-Z / RVE checks; empty for pours stored before them.
+        "Z_no_rattlers",
+        "Z_geometric",
+        "rattlers",
+        "rve_inside",
+        "rve_sizing",
     ]
     _write_csv_atomic(out / "ellipses_runs.csv", keys, [[r.get(k, "") for k in keys] for r in runs])
     table = []

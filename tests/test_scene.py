@@ -1,0 +1,153 @@
+"""Scene sizing by the number of grains, and the check that an RVE circle lies inside the packing
+(constructed packings with known answers; no simulation).
+
+The piles are square lattices of touching disks standing on the floor of a box: row j has its
+centroids at y = R + 2 R j, so with ny rows the mean centroid is at y = R ny and the top centroids
+(the free surface as `free_surface` reads it) at y = R (2 ny - 1). A circle of diameter D about the
+mean centroid is below that surface iff D / 2 <= R (ny - 1): the margin is R (ny - 1) - D / 2
+exactly (the circle's top is at the centre's x, where a lattice column stands).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from optimize.objective import scene_for
+from warpgrain.errors import UserError
+from warpgrain.measure import box_walls, measure_packing
+from warpgrain.measure.packing import free_surface, largest_inside_diameter, rve_center, rve_fit
+from warpgrain.measure.run import MIN_SHRUNK_RVE_DIAMETERS, rve_warning, shrunk_rve_diameter
+from warpgrain.measure.scene import MIN_BOX_WIDTH, RCA_SCENE, VAE_SCENE, plan_scene, size_scene
+from warpgrain.shape import Grain
+
+R = float(np.sqrt(6.0 / np.pi))  # disk of area 6 m^2, as the paper's grains
+
+
+def disk(vertices: int = 64) -> Grain:
+    th = np.linspace(0.0, 2.0 * np.pi, vertices, endpoint=False)
+    return Grain.from_polygon(np.c_[R * np.cos(th), R * np.sin(th)], n_nodes=64)
+
+
+def pile(nx: int, ny: int) -> tuple[np.ndarray, list]:
+    """Centroids (nx ny, 2) m of a square lattice on the floor of a box 2 R nx wide, and its walls."""
+    pos = np.array([(R + 2 * R * i, R + 2 * R * j) for j in range(ny) for i in range(nx)])
+    return pos, box_walls(width=2 * R * nx)
+
+
+# =============================================================================== the free surface
+def test_free_surface_of_a_flat_pile_ignores_a_grain_in_flight() -> None:
+    pos, _ = pile(20, 10)
+    top = R * (2 * 10 - 1)
+    x = np.array([5.0, 20.0, 40.0])
+    assert np.allclose(free_surface(pos, x, half_width=2 * R, max_gap=4 * R), top)
+    flying = np.vstack([pos, [[20.0, top + 10 * R]]])  # a bouncing grain 5 diameters above
+    assert np.allclose(free_surface(flying, x, half_width=2 * R, max_gap=4 * R), top)
+    assert np.isnan(free_surface(pos, np.array([500.0]), half_width=2 * R, max_gap=4 * R)[0])
+
+
+# =============================================================================== RVE inside the packing
+@pytest.mark.parametrize("ny", [6, 10])
+def test_rve_inside_a_deep_pile_and_poking_out_of_a_shallow_one(ny: int) -> None:
+    pos, walls = pile(20, ny)
+    ctr = rve_center(pos)
+    assert ctr[1] == pytest.approx(R * ny)
+    limit = R * (ny - 1)  # the largest radius below the surface
+    inside = rve_fit(pos, R, ctr, 2 * (limit - 0.5 * R), walls)
+    assert inside.inside and inside.miss == 0.0 and inside.limit == "free surface"
+    assert inside.margin == pytest.approx(0.5 * R, abs=1e-9)
+    assert inside.surface_height == pytest.approx(R * (2 * ny - 1))
+    out = rve_fit(pos, R, ctr, 2 * (limit + 0.5 * R), walls)
+    assert not out.inside and out.limit == "free surface"
+    assert out.miss == pytest.approx(0.5 * R, abs=1e-9) and out.margin == pytest.approx(-0.5 * R, abs=1e-9)
+    assert largest_inside_diameter(pos, R, ctr, 60.0, walls) == pytest.approx(2 * limit, abs=60e-3)
+
+
+def test_issue_18_case_a_50m_rve_over_a_shallow_pile_is_flagged() -> None:
+    """The paper's 50 m circle over a 4-row pile (8 R = 11 m deep) in a 55 m wide box: its top
+    reaches 25 - 3 R = 20.9 m above the top grains' centroids; measure_packing says so."""
+    g = disk()
+    pos, walls = pile(20, 4)
+    m = measure_packing(g, pos, np.zeros(len(pos)), np.zeros((0, 2)), rve_diameter=50.0, walls=walls)
+    assert not m.rve_inside and m.rve_limit == "free surface"
+    assert m.rve_miss_m == pytest.approx(25.0 - 3 * R, abs=1e-9)
+    deep, walls = pile(20, 20)
+    m = measure_packing(g, deep, np.zeros(len(deep)), np.zeros((0, 2)), rve_diameter=30.0, walls=walls)
+    assert m.rve_inside and m.rve_miss_m == 0.0 and m.rve_margin_m == pytest.approx(19 * R - 15.0, abs=1e-9)
+    line = rve_warning({**measure_packing(g, pos, np.zeros(80), np.zeros((0, 2)), walls=walls).as_dict()})
+    assert line.startswith("warning: the RVE circle (D = 50 m") and "above the free surface" in line
+    assert "\n" not in line
+
+
+def test_rve_through_a_wall_or_past_the_edge_is_flagged() -> None:
+    pos, walls = pile(10, 30)  # 27.6 m wide, 83 m deep
+    ctr = rve_center(pos)
+    fit = rve_fit(pos, R, ctr, 2 * (10 * R + 1.0), walls)  # 1 m through each side wall
+    assert not fit.inside and fit.limit == "wall" and fit.miss == pytest.approx(1.0, abs=1e-9)
+    floor = rve_fit(pos, R, np.array([ctr[0], 5.0]), 8.0, walls)  # a circle centred 5 m up, radius 4
+    assert floor.inside and floor.margin == pytest.approx(1.0, abs=1e-9) and floor.limit == "floor"
+    # Without walls the sides and the bottom are the centroids' extent.
+    edge = rve_fit(pos, R, ctr, 2 * (9 * R + 0.5), None)
+    assert not edge.inside and edge.limit == "edge" and edge.miss == pytest.approx(0.5, abs=1e-9)
+
+
+def test_shrinking_a_sized_rve_to_the_largest_circle_inside() -> None:
+    g = disk()
+    pos, walls = pile(20, 10)
+    tog = np.zeros(len(pos), dtype=int)
+    ctr = rve_center(pos)
+    d = shrunk_rve_diameter([g], tog, pos, ctr, 50.0, walls)
+    assert d == pytest.approx(2 * 9 * R, abs=0.05) and rve_fit(pos, R, ctr, d, walls).inside
+    shallow, walls = pile(20, 2)  # the circle inside is 2 R across: too few grains to shrink to
+    min_d = MIN_SHRUNK_RVE_DIAMETERS * g.equivalent_diameter
+    assert min_d > 2 * R
+    assert shrunk_rve_diameter([g], tog[:40], shallow, rve_center(shallow), 50.0, walls) is None
+
+
+# =============================================================================== the sizing law
+def test_sizing_law_is_the_paper_at_n_ref_and_scales_with_sqrt_n() -> None:
+    for ref in (RCA_SCENE, VAE_SCENE):
+        paper = size_scene(ref.n, ref)
+        assert paper.box == ref.box and paper.rve_diameter == ref.rve_diameter and paper.sizing == "paper"
+        assert size_scene(3 * ref.n, ref) == paper  # more grains: a deeper pile under the same circle
+        for n in (ref.n // 4, ref.n // 9, 300):
+            s = size_scene(n, ref)
+            f = math.sqrt(n / ref.n)
+            assert s.sizing == "narrowed" and s.box[1] == ref.box[1]
+            assert s.box[0] == pytest.approx(ref.box[0] * f, abs=1e-6)
+            assert s.rve_diameter == pytest.approx(ref.rve_diameter * f, abs=1e-6)
+    quarter = size_scene(225)
+    assert quarter.box[0] == pytest.approx(54.0) and quarter.rve_diameter == pytest.approx(25.0)
+    tiny = size_scene(5)
+    assert tiny.box[0] == MIN_BOX_WIDTH and tiny.rve_diameter == pytest.approx(50.0 * 12.0 / 108.0, abs=1e-6)
+    # The optimiser's scene is the same law from the VAE reference.
+    for n in (24, 150, 1800):
+        s = size_scene(n, VAE_SCENE)
+        assert scene_for(n) == (s.box, s.rve_diameter)
+
+
+def test_plan_scene_overrides_and_refusals() -> None:
+    assert plan_scene(900) == size_scene(900)
+    s = plan_scene(300, box=(54.0, 402.0))
+    assert s.sizing == "from-box" and s.rve_diameter == pytest.approx(25.0) and s.rve_sized
+    g = plan_scene(300, rve_diameter=20.0)
+    assert g.sizing == "given" and g.rve_diameter == 20.0 and not g.rve_sized
+    assert g.box == size_scene(300).box
+    with pytest.raises(UserError, match="--rve-diameter must be a positive"):
+        plan_scene(300, rve_diameter=-3.0)
+    with pytest.raises(UserError, match="--rve-diameter must be a positive"):
+        plan_scene(300, rve_diameter=float("nan"))
+    with pytest.raises(UserError, match="cannot fit in a 20 m wide box"):
+        plan_scene(30, box=(20.0, 60.0), rve_diameter=25.0)
+    with pytest.raises(UserError, match="--box"):
+        plan_scene(30, box=(-1.0, 60.0))
+    with pytest.raises(UserError, match="narrower than the gas state's 6 m grid"):
+        plan_scene(30, box=(5.0, 5.0))
+    from warpgrain.measure.scene import GAS_GRID_SPACING
+    from warpgrain.sim.scenes import PAPER_SPACING
+
+    assert GAS_GRID_SPACING == PAPER_SPACING
+    with pytest.raises(UserError, match="--n"):
+        size_scene(0)
