@@ -2,10 +2,31 @@
 
 - C = area / convex-hull area.
 - A = sqrt(lambda_min / lambda_max) of the area second-moment tensor (b/a for an ellipse).
-- R: a periodic cubic spline through the boundary gives 500 points and the radius of curvature
-  rho = 1/|kappa| at each; a corner is a point whose rho is the minimum over the 20 points ahead and
-  behind (ties count) and below r_max, the radius of the largest inscribed circle;
-  R = mean(rho_corner) / r_max, and R = 1 for a shape without corners (a disk).
+- R: a periodic cubic spline through the boundary is smoothed (below) and 500 points are taken on
+  the smoothed curve, at uniform arc length, with the radius of curvature rho = 1/|kappa| at each; a
+  corner is a point whose rho is the minimum over the 20 points ahead and behind (ties count) and
+  below r_max, the radius of the largest inscribed circle of the grain itself (not of the smoothed
+  curve); R = mean(rho_corner) / r_max, and R = 1 for a shape without corners (a disk).
+
+Smoothing (DESIGN.md: "the spline is then smoothed", the paper Sect. 2.1). What: the spline is
+sampled at M = 500 points of uniform arc length and the closed curve z = x + iy is low-pass filtered
+in arc length with a Gaussian of width sigma, then rescaled about its centroid so that a circle is
+left exactly as it was (in Fourier terms harmonic n is multiplied by exp(-sigma^2 w0^2 (n^2 - 1) / 2),
+w0 = 2 pi / perimeter, and harmonics 0 and +-1 are untouched); rho comes from spectral derivatives of
+the filtered series, so it is the exact curvature of the smoothed curve at the 500 points. How
+strong: per curve, sigma is the widest width whose RMS displacement of the boundary stays within
+``SMOOTH_BUDGET`` = 5e-4 sqrt(area), clipped to [perimeter / 500, perimeter / (8 pi)] (the upper end
+is d/8 on a disk, the coarse end of the paper's "about d/10"). Why this and not a fixed width: the
+ripples an interpolating spline puts between 8 control points (+-4% in curvature on a circle, R =
+0.948 unsmoothed) are at the control-point scale P/8, and so are the GA's real corners, and an
+ellipse of b/a = 0.3 has tips of radius 0.08 d, finer than d/10: a fixed linear filter that removes
+the ripples (it needs sigma ~ P/30) rounds real corners and ellipse tips by the same factor. The
+ripples, though, move the boundary by 1e-3 of the radius while corners and tips are large
+displacements; a displacement budget removes the first and barely touches the second. Measured
+(tests/test_descriptors.py): 8-point interpolating splines of circles R >= 0.98 (sigma at its cap);
+1000-vertex ellipses R - b/a = +0.017 at b/a = 0.2, +0.011 at 0.3, +0.003 at 0.9; regular n-gons
+R = 0.01 (triangle) to 0.06 (octagon); the disk R = 1 exactly. The lower clip keeps the spectral
+derivatives clean on sharp polygons (a square spends its whole budget at once).
 
 Curvature sign: rho is 1/|kappa|, so sharp concave bends count as corners as well as convex ones.
 This is what the authors' cloning code does (``abs(1/curvature)`` in GE.py) and it is what the GA
@@ -15,33 +36,33 @@ no difference.
 Two entry points share one implementation:
 
 - `batch_descriptors` takes B closed curves of M points each (the GA's 500 spline samples per
-  individual) and treats those points as "the 500 points": the curvature at each is that of the
-  periodic chord-length cubic spline through them, evaluated at the points themselves (as the
-  authors' code re-fits a spline to its samples). It is vectorised over B.
+  individual) and treats those points as the boundary: the spline through them (periodic,
+  chord-length cubic, as the authors' code re-fits a spline to its samples) is what gets smoothed
+  and what r_max is measured on. It is vectorised over B.
 - `describe` turns an arbitrary polygon into such 500 points first (`boundary_points`) and then calls
   the same code, so on a curve of 500 evenly spaced points (the GA's curve, ``Grain.from_curve(cp,
   n_samples=500)``) both give the same numbers to round-off (tested to 1e-9).
 
-How a polygon becomes the spline (`boundary_points`). A polygon file is the grain boundary with
-straight edges (the level set and mass properties use it so), yet it may be a dense sample of a
-smooth curve (a 400-vertex ellipse) or a true polygon (a 4-vertex square). A spline through the
-vertices alone would turn the square into a disk. So the spline starts through the vertices, and
-an edge gets a knot at its midpoint when the spline leaves it by more than ``SPLINE_TOLERANCE *
-sqrt(area)`` (long straight edges, sharp corners) or when it is more than ``GRADING`` times as long
-as a neighbouring edge (so that knot spacing changes gently), repeatedly, until neither holds; the
-500 points are then uniform in that spline's chord-length parameter and rho is that spline's, at
-the points. A 64-vertex bean or a 400-vertex ellipse is thus splined through its vertices as
-given, a square stays a square whose corners are rounded below the 500-point resolution (R ~ 0.006),
-and a polygon that already has exactly 500 evenly spaced vertices (largest edge at most twice the
-mean: the GA's curve) is taken as the 500 points themselves. For `describe`, C and A are those of
-the polygon itself and r_max is the distance from the inscribed centre found on the 500 points to
-the polygon itself.
+How a polygon becomes the spline (`boundary_points`). A polygon file may be a true polygon (a
+4-vertex square: a spline through its vertices alone would turn it into a disk) or a sample of a
+smooth outline (a 400-vertex ellipse, a GA grain resampled at 50 points). A polygon with fewer than
+``SAMPLED_MIN_VERTICES`` = 32 vertices has straight edges; one with more is a sample, except along
+edges longer than ``LONG_EDGE`` = 3 times its median edge (the straight sides of a rounded rectangle).
+The spline starts through the vertices, and a straight edge gets a knot at its midpoint when the
+spline leaves it by more than ``SPLINE_TOLERANCE * sqrt(area)``, and any edge when it is more than
+``GRADING`` times as long as a neighbouring edge (so that knot spacing changes gently), repeatedly,
+until neither holds; the 500 points are then uniform in that spline's chord-length parameter. A
+square stays a square whose corners are rounded below the 500-point resolution, and a polygon that
+already has exactly 500 evenly spaced vertices (largest edge at most twice the mean: the GA's curve)
+is taken as the 500 points themselves. (Before the smoothing existed, every edge the spline left was
+straightened, so a 50-point sample of a smooth grain had a polygon corner at every vertex of high
+curvature and R fell by up to 0.24; the sample reading keeps R within 0.03 of the 1000-point value.)
+For `describe`, C and A are those of the polygon itself and r_max is the distance from the inscribed
+centre found on the 500 points to the polygon itself.
 
-One consequence of "a cubic spline through the boundary", stated here because tests measure it:
-where curvature jumps (a straight side meeting a circular arc), a C2 cubic interpolant overshoots
-the jump by ~12%, so a rounded rectangle's R comes out 0.86-1.0 times corner radius / half side,
-depending on how its arcs are sampled. On smooth curves (the GA's) the spline is accurate to
-O(h^2): an ellipse's R is b/a within 1e-4.
+Where curvature jumps (a straight side meeting a circular arc), a C2 cubic interpolant overshoots the
+jump by ~12%, and the smoothing takes part of that back: a rounded rectangle's R comes out 0.88-1.0
+times corner radius / half side, depending on how its arcs are sampled.
 
 r_max is the radius of the largest circle inside the polygon of the points, found with shrinking
 balls: the largest circle tangent at a boundary point p with inward normal n that contains no point
@@ -82,6 +103,19 @@ inserted on that edge (see the module docstring). A regular n-gon's spline depar
 2.8 / n^2, so polygons with more than ~40 vertices on a circle count as smooth curves."""
 GRADING = 2.0
 """Knot refinement also halves an edge longer than this times a neighbouring edge."""
+SAMPLED_MIN_VERTICES = 32
+"""A polygon with at least this many vertices is taken as samples of a smooth outline (the spline
+runs through its vertices), except along its long edges; one with fewer has straight edges."""
+LONG_EDGE = 3.0
+"""An edge longer than this times the polygon's median edge is a straight side."""
+SMOOTH_BUDGET = 5.0e-4
+"""Smoothing budget: the largest RMS distance the smoothing may move the boundary, relative to
+sqrt(area) (module docstring, "Smoothing")."""
+SMOOTH_SIGMA_MIN = 1.0
+"""Narrowest smoothing Gaussian, in spacings of the 500 points (perimeter / 500)."""
+SMOOTH_SIGMA_MAX = 1.0 / (8.0 * np.pi)
+"""Widest smoothing Gaussian as a fraction of the perimeter: perimeter / (10 pi), which is d/10 on a
+disk (the paper's scale; see the module docstring)."""
 EVEN_SPACING = 2.0
 """A polygon with exactly N_POINTS vertices whose largest edge is at most this times the mean is
 taken as the N_POINTS points as it is."""
@@ -551,19 +585,106 @@ def batch_inscribed_radius(curves: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return r, c + shift[:, 0]
 
 
+def _arc_length_resample(spline: _Spline) -> tuple[np.ndarray, np.ndarray]:
+    """M points (B, M, 2) at uniform arc length on the splines through the M points of ``spline``
+    (starting at point 0), and the perimeters (B,). The spline's chord-length parameter stands in
+    for arc length: on M = 500 points a chord is shorter than its arc by h^2 kappa^2 / 24 of itself,
+    below 1e-3 even at the sharpest corners the GA allows, far below the smoothing scale."""
+    p = spline.p
+    B, M, _ = p.shape
+    cum = np.concatenate([np.zeros((B, 1)), np.cumsum(spline.h, axis=1)], axis=1)
+    total = cum[:, -1]
+    s = np.arange(M)[None, :] * (total / M)[:, None]
+    shift = (np.arange(B) * (2.0 * total.max() + 1.0))[:, None]
+    flat = np.searchsorted((cum[:, :-1] + shift).ravel(), (s + shift).ravel(), side="right") - 1
+    k = np.clip(flat.reshape(B, M) - np.arange(B)[:, None] * M, 0, M - 1)
+    f = np.clip((s - np.take_along_axis(cum, k, axis=1)) / np.take_along_axis(spline.h, k, axis=1), 0.0, 1.0)
+    pos, _ = spline.at(k + f, np.ones(B))
+    return pos, total
+
+
+def _smoothing_gain(sigma: np.ndarray, omega: np.ndarray) -> np.ndarray:
+    """Gain (B, M) of the smoothing on each Fourier harmonic for widths ``sigma`` (B,) in samples:
+    exp(-sigma^2 omega / 2) with omega = (2 pi / M)^2 (n^2 - 1) (0 for n = 0): a Gaussian in arc
+    length followed by the rescaling about the centroid that undoes what it does to a circle."""
+    return np.exp(-0.5 * sigma[:, None] ** 2 * omega[None, :])
+
+
+def smooth_curves(curves: np.ndarray, budget: float | None = None) -> dict[str, np.ndarray]:
+    """The smoothed curves on which corners are found (see the module docstring, "Smoothing").
+
+    ``curves`` (B, M, 2): closed curves, M points each (the 500 points). Returns ``points`` (B, M, 2),
+    the M points at uniform arc length on the smoothed curve; ``rho`` (B, M), its radius of curvature
+    there (exact: spectral derivatives of the smoothed Fourier series); ``sigma`` (B,), the Gaussian
+    width used, as a length; ``displacement`` (B,), the RMS distance the smoothing moved the points.
+    """
+    p = np.asarray(curves, dtype=np.float64)
+    shift = p.mean(axis=1, keepdims=True)
+    p = p - shift
+    budget = SMOOTH_BUDGET if budget is None else budget
+    return _smooth(_Spline(p), np.abs(_moments(p)[0]), budget, shift)
+
+
+def _smooth(
+    spline: _Spline, area: np.ndarray, budget: float, shift: np.ndarray | float = 0.0
+) -> dict[str, np.ndarray]:
+    B, M, _ = spline.p.shape
+    pts, perimeter = _arc_length_resample(spline)
+    z = pts[..., 0] + 1j * pts[..., 1]
+    Z = np.fft.fft(z, axis=1) / M
+    n = np.fft.fftfreq(M) * M
+    step = 2.0 * np.pi / M
+    omega = step**2 * np.maximum(n * n - 1.0, 0.0)
+    omega[0] = 0.0
+    power = np.abs(Z) ** 2
+    allowed = budget * np.sqrt(area)
+
+    def displacement(sigma: np.ndarray) -> np.ndarray:
+        return np.sqrt((power * (1.0 - _smoothing_gain(sigma, omega)) ** 2).sum(axis=1))
+
+    # Largest width in [SMOOTH_SIGMA_MIN, SMOOTH_SIGMA_MAX] samples whose RMS displacement stays
+    # within the budget; the displacement grows monotonically with the width, so bisect (in log
+    # width: 16 halvings of a factor 20 leave a relative error of 5e-5).
+    lo = np.full(B, np.log(SMOOTH_SIGMA_MIN))
+    hi = np.full(B, np.log(SMOOTH_SIGMA_MAX * M))
+    top = displacement(np.exp(hi)) <= allowed
+    for _ in range(16):
+        mid = 0.5 * (lo + hi)
+        over = displacement(np.exp(mid)) > allowed
+        hi = np.where(over, mid, hi)
+        lo = np.where(over, lo, mid)
+    sigma = np.where(top, np.exp(hi), np.exp(lo))
+    Zs = Z * _smoothing_gain(sigma, omega)
+    k = 1j * step * n
+    if M % 2 == 0:
+        k[M // 2] = 0.0  # the Nyquist harmonic has no well-defined derivative
+    zs = np.fft.ifft(Zs, axis=1) * M
+    d1 = np.fft.ifft(Zs * k, axis=1) * M
+    d2 = np.fft.ifft(Zs * (-(step * n) ** 2), axis=1) * M
+    speed = np.abs(d1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        kappa = (np.conj(d1) * d2).imag / speed**3
+        rho = np.where(kappa != 0.0, 1.0 / np.abs(kappa), np.inf)
+    return {
+        "points": np.stack([zs.real, zs.imag], axis=-1) + shift,
+        "rho": rho,
+        "kappa": kappa,
+        "sigma": sigma * perimeter / M,
+        "displacement": displacement(sigma),
+    }
+
+
 def _analyse(
     curves: np.ndarray,
     corner_window: int,
     sharp_ratio: float,
-    rho: np.ndarray | None = None,
     polygon: np.ndarray | None = None,
+    budget: float | None = None,
 ) -> dict[str, np.ndarray]:
-    """Everything about B curves (B, M, 2): the summary descriptors and the per-point radius of
-    curvature ``rho`` (B, M) and ``corner`` mask (B, M). ``rho`` may be given (the radius of
-    curvature of the smooth curve the points sample); by default it is that of the spline through
-    the points, at the points. With ``polygon`` (V, 2) (B = 1 only), r_max is the distance from the
-    centre found on the curve to that polygon: the grain's own inscribed circle, when the curve is
-    the spline that follows it."""
+    """Everything about B curves (B, M, 2): the summary descriptors, the M points of the smoothed
+    curve (``points``), their radius of curvature ``rho`` (B, M) and ``corner`` mask (B, M). With
+    ``polygon`` (V, 2) (B = 1 only), r_max is the distance from the centre found on the curve to
+    that polygon: the grain's own inscribed circle, when the curve is the spline that follows it."""
     p = np.asarray(curves, dtype=np.float64)
     if p.ndim != 3 or p.shape[2] != 2:
         raise ShapeError(f"curves must be a (B, M, 2) array, got shape {p.shape}")
@@ -574,15 +695,11 @@ def _analyse(
     shift = p.mean(axis=1, keepdims=True)
     p = p - shift
     spline = _Spline(p)
-    d1, d2 = spline.knot_derivatives()
+    d1, _ = spline.knot_derivatives()
     speed = np.hypot(d1[..., 0], d1[..., 1])
-    cross = d1[..., 0] * d2[..., 1] - d1[..., 1] * d2[..., 0]
     area, ixx, iyy, ixy = _moments(p)
     orient = np.where(area >= 0.0, 1.0, -1.0)
     with np.errstate(divide="ignore", invalid="ignore"):
-        kappa = orient[:, None] * cross / speed**3  # > 0 where the boundary is convex
-        if rho is None:
-            rho = np.where(kappa != 0.0, 1.0 / np.abs(kappa), np.inf)
         tangent = d1 / speed[..., None]
     normal = orient[:, None, None] * np.stack([-tangent[..., 1], tangent[..., 0]], axis=-1)  # inward
     r_max, centre = _inscribed(spline, orient, normal)
@@ -591,6 +708,9 @@ def _analyse(
         poly = np.asarray(polygon, dtype=np.float64)[None]
         r_max, _ = _point_segment_distance(centre[:, None], poly)
         r_max = np.where(_inside(centre[:, None], poly), r_max, 0.0)[:, 0]
+    with np.errstate(all="ignore"):
+        sm = _smooth(spline, np.abs(area), SMOOTH_BUDGET if budget is None else budget, shift)
+    rho = sm["rho"]
     w = int(corner_window)
     if 2 * w + 1 >= M:
         window_min = rho.min(axis=1, keepdims=True)
@@ -620,6 +740,9 @@ def _analyse(
         "rho": rho,
         "corner": corner,
         "centre": centre,
+        "points": sm["points"],
+        "sigma": sm["sigma"],
+        "displacement": sm["displacement"],
     }
 
 
@@ -665,11 +788,14 @@ def _refined_knots(vertices: np.ndarray, n: int) -> np.ndarray | None:
         return None
     tol = SPLINE_TOLERANCE * np.sqrt(area)
     min_edge = edges.sum() / (4.0 * n)
+    # A polygon with few vertices is a polygon: every edge is straight. One with many is a sample of
+    # a smooth outline, except along edges much longer than the typical one (straight sides).
+    straight = 0.0 if len(v) < SAMPLED_MIN_VERTICES else LONG_EDGE * float(np.median(edges))
     knots = v
     for _ in range(40):
         dep = _spline_departure(knots)
         e = np.hypot(*(np.roll(knots, -1, axis=0) - knots).T)
-        split = (dep > tol) & (e > min_edge)
+        split = (dep > tol) & (e > min_edge) & (e > straight)
         # Grade the knots: an edge more than twice as long as a neighbour is halved too, so that
         # spacing changes gently where a straight side meets a finely sampled arc (abrupt
         # changes of knot spacing there make the spline's curvature ring more).
@@ -686,12 +812,12 @@ def _refined_knots(vertices: np.ndarray, n: int) -> np.ndarray | None:
     return knots
 
 
-def _boundary_samples(vertices: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray | None]:
-    """The ``n`` points (n, 2) of `boundary_points` and the spline's radius of curvature (n,) at
-    them (None when the polygon is taken as the points: then the batched path computes it)."""
+def _boundary_samples(vertices: np.ndarray, n: int) -> tuple[np.ndarray, bool]:
+    """The ``n`` points (n, 2) of `boundary_points`, and whether they come from a spline through the
+    polygon (False: the polygon is taken as the points themselves)."""
     knots = _refined_knots(vertices, n)
     if knots is None:
-        return _check_vertices(vertices).copy(), None
+        return _check_vertices(vertices).copy(), False
     p = knots[None]
     delta, h, m = _spline_system(p)
     K = p.shape[1]
@@ -699,25 +825,28 @@ def _boundary_samples(vertices: np.ndarray, n: int) -> tuple[np.ndarray, np.ndar
     s = np.arange(int(n)) * (h[0].sum() / int(n))
     seg = np.clip(np.searchsorted(t, s, side="right") - 1, 0, K - 1)
     u = s - t[seg]
-    pos, d1 = _spline_eval(_spline_coefficients(p, delta, h, m), K, seg[None], u[None])
-    m0, m1 = m[0, seg], m[0, (seg + 1) % K]
-    d2 = m0 + (m1 - m0) * (u / h[0, seg])[:, None]
-    d1 = d1[0]
-    cross = d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]
-    with np.errstate(divide="ignore"):
-        rho = np.hypot(d1[:, 0], d1[:, 1]) ** 3 / np.abs(cross)
-    return pos[0], rho
+    pos, _ = _spline_eval(_spline_coefficients(p, delta, h, m), K, seg[None], u[None])
+    return pos[0], True
+
+
+def describe_points(vertices: np.ndarray, n: int = N_POINTS, corner_window: int = CORNER_WINDOW,
+                    sharp_ratio: float = SHARP_RATIO) -> dict[str, np.ndarray]:
+    """`_analyse` of a polygon's ``n`` boundary points (B = 1 arrays): what `describe` reports, plus
+    the smoothed points, their radius of curvature and the corner mask (validity checks use it)."""
+    pts, splined = _boundary_samples(vertices, n)
+    return _analyse(pts[None], corner_window, sharp_ratio, polygon=np.asarray(vertices) if splined else None)
 
 
 def boundary_points(vertices: np.ndarray, n: int = N_POINTS) -> np.ndarray:
     """The ``n`` points (n, 2) on the periodic cubic spline that follows polygon ``vertices`` (V, 2).
 
-    Knots start at the vertices; edges the spline leaves by more than ``SPLINE_TOLERANCE *
-    sqrt(area)`` get a knot at their midpoint, repeatedly (at most until edges are perimeter / (4n)
-    long); the points are then uniform in the spline's chord-length parameter, starting at vertex 0,
-    and the radius of curvature used for R is that spline's at those points. A polygon of exactly
-    ``n`` evenly spaced vertices (largest edge at most ``EVEN_SPACING`` times the mean) is returned
-    as it is. Same winding as the input.
+    Knots start at the vertices; straight edges (all edges of a polygon with fewer than
+    ``SAMPLED_MIN_VERTICES`` vertices, else those longer than ``LONG_EDGE`` times the median edge)
+    that the spline leaves by more than ``SPLINE_TOLERANCE * sqrt(area)`` get a knot at their
+    midpoint, repeatedly (at most until edges are perimeter / (4n) long); the points are then uniform
+    in the spline's chord-length parameter, starting at vertex 0. These are the points whose spline
+    is smoothed for R (module docstring). A polygon of exactly ``n`` evenly spaced vertices (largest
+    edge at most ``EVEN_SPACING`` times the mean) is returned as it is. Same winding as the input.
     """
     return _boundary_samples(vertices, n)[0]
 
@@ -736,14 +865,7 @@ def describe(
     C and A are exact for the polygon (hull and second moments of its vertices); R, r_max and the
     corners come from the ``n_points`` spline points (`boundary_points`).
     """
-    pts, rho = _boundary_samples(grain.vertices, n_points)
-    d = _analyse(
-        pts[None],
-        corner_window,
-        sharp_ratio,
-        rho=None if rho is None else rho[None],
-        polygon=None if rho is None else grain.vertices,
-    )
+    d = describe_points(grain.vertices, n_points, corner_window, sharp_ratio)
     area = float(grain.area)
     tensor = grain.second_moment
     A = float(_aspect_from_moments(tensor[0, 0], tensor[1, 1], tensor[0, 1]))

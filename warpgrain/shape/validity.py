@@ -36,7 +36,7 @@ import math
 
 import numpy as np
 
-from warpgrain.shape.descriptors import CORNER_WINDOW, N_POINTS, SHARP_RATIO, _analyse, _boundary_samples
+from warpgrain.shape.descriptors import CORNER_WINDOW, N_POINTS, SHARP_RATIO, describe_points
 from warpgrain.shape.grain import Grain, ShapeError, _check_vertices, polygon_area, resample_closed
 
 BOTTLENECK_DISTANCE = 7.0
@@ -296,14 +296,8 @@ def check_polygon(
                 f"(< {thr:.4g}) but far apart along the outline; widen the neck"
             )
     if sharp_corners:
-        pts, rho = _boundary_samples(v, N_POINTS)
-        full = _analyse(
-            pts[None],
-            CORNER_WINDOW,
-            sharp_ratio,
-            rho=None if rho is None else rho[None],
-            polygon=None if rho is None else v,
-        )
+        full = describe_points(v, N_POINTS, CORNER_WINDOW, sharp_ratio)
+        pts = full["points"][0]  # the smoothed curve's points, on which the corners were found
         if full["n_sharp"][0] > 0:
             rho = np.where(full["corner"][0], full["rho"][0], np.inf)
             k = int(np.argmin(rho))
