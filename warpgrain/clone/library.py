@@ -45,6 +45,21 @@ Failed tasks store their best (non-converged) grain too. Each task's row is writ
 transaction, so a killed build keeps every finished grain and a restart (same command) runs only
 the tasks without a row; seeds are derived from (base seed, point, realisation, attempt), so a
 resumed build stores exactly what an uninterrupted one would.
+
+When the shape code changes (``warpgrain library verify FILE --fix``)
+--------------------------------------------------------------------
+A library's R, C, A columns must be what ``describe()`` of the stored grain says now, and whether a
+grain counts for its target must follow the GA tolerance (eq. 4 cost < ``CloneParams.tolerance``),
+exactly as a fresh build would decide it. ``verify --fix`` therefore recomputes every stored grain
+with the current code and, in one transaction: updates R, C, A and cost of every row; marks a
+"failed" row that now meets the tolerance "converged"; and DELETES a "converged" row whose grain no
+longer meets it. Deleting, rather than relabelling it "failed", because that grain's GA run never
+failed under the current definition (it stopped early because the old one said it had converged):
+a "failed" row would count as a failed run towards a grid hole and a resumed build would never
+retry the task, while a missing row is simply re-run by the same build command (same seed, current
+code). Until then such a grid point may show no converged grain (``library info`` lists it among
+the holes). "skipped" rows of a grid point that now has a converged grain are deleted too, so that
+they run. The file's ``code`` fingerprint is set to the current code.
 """
 
 from __future__ import annotations
@@ -616,6 +631,7 @@ def verify_library(path: str | os.PathLike, fix: bool = False) -> dict[str, Any]
                         cur = store.db.execute(
                             "DELETE FROM grains WHERE point = ? AND status = 'skipped'", (p,))
                         removed_skips += cur.rowcount
+            _note_code(store)
         ch = np.array(changes) if changes else np.zeros(0)
         return {
             "path": str(path),
