@@ -81,6 +81,25 @@ def test_issue_18_case_a_50m_rve_over_a_shallow_pile_is_flagged() -> None:
     assert "\n" not in line
 
 
+def test_being_inside_is_monotone_in_the_diameter_on_a_rough_surface() -> None:
+    """Columns of 6 to 12 grains (a rough free surface): scanning D finds one switch from inside
+    to outside, where `largest_inside_diameter` puts it (a non-monotone test would fool the
+    bisection that shrinks an RVE)."""
+    # A surface (found by search) on which columns spread evenly over the circle's span, moving
+    # as the circle shrinks, did give a non-monotone answer.
+    heights = [6, 6, 11, 9, 10, 10, 10, 6, 9, 7, 8, 12, 9, 6]
+    pos = np.array([(R + 2 * R * i, R + 2 * R * j) for i, h in enumerate(heights) for j in range(h)])
+    walls = box_walls(width=28 * R)
+    ctr = rve_center(pos)
+    diam = np.arange(1.0, 27.0, 0.05)
+    inside = np.array([rve_fit(pos, R, ctr, d, walls).inside for d in diam])
+    assert inside[0] and not inside[-1]
+    switch = int(np.argmin(inside))
+    assert inside[:switch].all() and not inside[switch:].any()
+    d_max = largest_inside_diameter(pos, R, ctr, 27.0, walls)
+    assert diam[switch - 1] - 0.04 <= d_max <= diam[switch] + 0.04
+
+
 def test_rve_through_a_wall_or_past_the_edge_is_flagged() -> None:
     pos, walls = pile(10, 30)  # 27.6 m wide, 83 m deep
     ctr = rve_center(pos)

@@ -514,18 +514,23 @@ def rve_fit(
     """Does the RVE circle (``center`` (2,) m, ``diameter`` m) lie inside the packing?
 
     ``positions`` (n, 2) m grain centroids; ``reach`` (n,) or scalar m, grains' bounding radii
-    (they set the surface's column width and gap rule). Free surface: at x every ~half grain across
-    the circle, its upper arc must stay below `free_surface` (the top centroids, so the circle's top
-    is at least a grain radius inside the solid). Walls (given): the circle's distance to each wall
-    line >= its radius (the floor is a wall). Without walls, the sides and bottom are the centroids'
-    extent. The clearance in the vertical (surface) or normal (walls) direction, m.
+    (they set the surface's column width and gap rule). Free surface: at columns half a bounding
+    radius apart across the circle, its upper arc must stay below `free_surface` (the top
+    centroids, so the circle's top is at least a grain radius inside the solid). Walls (given):
+    the circle's distance to each wall line >= its radius (the floor is a wall). Without walls, the
+    sides and bottom are the centroids' extent. The clearance is measured in the vertical (surface)
+    or normal (walls) direction, m.
     """
     pos = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
     size = float(np.max(reach))  # a grain's bounding radius, m
     ctr = np.asarray(center, dtype=np.float64).reshape(2)
     r = 0.5 * float(diameter)
-    k = 2 * max(1, int(np.ceil(r / size))) + 1  # odd: the middle sample is the centre's x
-    dx = np.linspace(-r, r, k)
+    # Columns on a fixed grid about the centre (half a grain apart), not spread over the span: a
+    # smaller circle is then tested at a subset of the same columns, so being inside is monotone
+    # in the diameter (`largest_inside_diameter` bisects on it).
+    step = 0.5 * size
+    half = int(np.floor(r / step))
+    dx = step * np.arange(-half, half + 1)  # odd count: the middle column is the centre's x
     arc = ctr[1] + np.sqrt(np.maximum(r * r - dx * dx, 0.0))
     surf = free_surface(pos, ctr[0] + dx, half_width=2.0 * size, max_gap=4.0 * size)
     surf = np.where(np.isnan(surf), pos[:, 1].min(), surf)  # no grain there: nothing to stand under
@@ -545,7 +550,7 @@ def rve_fit(
         margin=float(margin),
         miss=float(max(0.0, -margin)),
         limit=limit,
-        surface_height=float(surf[k // 2]),
+        surface_height=float(surf[half]),
     )
 
 
