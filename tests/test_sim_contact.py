@@ -73,13 +73,18 @@ def test_disk_drop_restitution_and_contact_time(e):
     vy = np.array([r[2][0, 1] for r in rows])
     assert vy[-1] > 0  # it rebounded
     assert vy[-1] / 1.0 == pytest.approx(e, rel=0.03)
-    # contact time: lowest boundary node below the floor
-    nodes = model.grain_types[0].nodes
+    # contact time: lowest point of the outline below the floor (the contact's depth is found
+    # between nodes, on the outline itself: a node reaches the floor only ~(h/2)^2 / 2R later)
+    outline = model.grain_types[0].vertices
     t = np.array([r[0] for r in rows])
     lowest = []
     for _, pos, _, _ in rows:
-        lowest.append(pos[0, 1] + nodes[:, 1].min())  # no rotation in a normal drop
-    assert abs(rows[-1][3][0]) < 1e-6
+        lowest.append(pos[0, 1] + outline[:, 1].min())  # no rotation in a normal drop
+    # A normal drop does not spin the disk: the 720-gon, turned into its principal frame by an
+    # arbitrary angle, is mirror-symmetric about the vertical only to its facets' sagitta
+    # (1e-5 m), and the contact's depth is found on those facets between nodes, so the spin is
+    # ~1e-5 of the impact speed, not zero (and it turns the lowest node by < 1e-6 rad here).
+    assert abs(rows[-1][3][0]) * 1.0 < 1e-4 * 1.0
     assert contact_interval(t, np.array(lowest)) == pytest.approx(tc, rel=0.05)
 
 
@@ -105,7 +110,11 @@ def test_head_on_disks_momentum_and_restitution():
         assert abs(p[1]) < 1e-5 * scale
     vel = rows[-1][2]
     assert vel[1, 0] - vel[0, 0] == pytest.approx(e * 2 * v, rel=0.03)
-    assert np.abs(rows[-1][3]).max() < 1e-5  # head on: no spin
+    # head on: no spin. Not exactly zero: the 720-gons, each turned into its principal frame by an
+    # arbitrary angle, are not mirror-symmetric about the line of centres at their facets' scale
+    # (sagitta 1e-5 m), which puts the contact point ~1e-5 m off it.
+    radii = np.array([1.0, 0.7])
+    assert np.max(np.abs(rows[-1][3]) * radii) < 1e-3 * 2 * v
 
 
 @pytest.mark.parametrize("e", [0.4, 0.8])
@@ -181,7 +190,7 @@ def test_non_convex_contact_has_one_patch_per_touching_place():
     mat = material()
     model, state = scene([c, disk], [0, 1], np.array([[0.0, 0.0], mouth]), params=mat)
     solver = Solver(model)
-    cs, _ = solver._detect(state)
+    cs = solver._detect(state)[0]
     flags = cs.h_flags[cs.active].numpy()[: cs.n_pairs]
     assert len(flags) == 1 and bin(int(flags[0])).count("1") == 2
     # one step from rest: the disk is pushed out of the mouth, the C the other way

@@ -86,7 +86,9 @@ def test_100_m_per_s_impact_does_not_tunnel(preset, shape, target):
     ang = np.array([s["angles"] for s, _ in trace])
     vel = np.array([s["velocities"] for s, _ in trace])
     taken = np.diff([steps0] + [n for _, n in trace])  # steps taken in each dt
-    nodes = np.array([g.nodes @ rot(a).T + p for p, a in zip(pos[:, me], ang[:, me], strict=True)])
+    # the outline, not the nodes: the penetration is the outline's (the engine finds a smooth
+    # contact's depth between nodes; nodes alone miss up to (h/2)^2 / 2R of it)
+    nodes = np.array([g.vertices @ rot(a).T + p for p, a in zip(pos[:, me], ang[:, me], strict=True)])
     if target == "floor":
         depth = np.maximum(0.0, -nodes[:, :, 1].min(axis=1))
         clear = nodes[-1, :, 1].min()
@@ -107,10 +109,20 @@ def test_100_m_per_s_impact_does_not_tunnel(preset, shape, target):
     # the deepest penetration is the spring-dashpot's, never more
     x_lin = V_IMPACT * math.sqrt(m_eff / mat.k_n) * linear_max_penetration(mat.e_n)
     central = shape == "disk" or target == "grain"
-    assert depth.max() < 1.05 * x_lin
+    # An ellipse tip of radius b^2/a = 0.17 m spans ~1.4 node spacings h: too sharp for the engine's
+    # five-node refinement (it takes it for a corner), so the outline can dip up to (h/2)^2 / (2 r)
+    # between the tip's nodes beyond what they feel.
+    h = g.perimeter / len(g.nodes)
+    r_tip = float(np.min(np.ptp(g.vertices, axis=0)) / 2) ** 2 / float(np.max(np.ptp(g.vertices, axis=0)) / 2)
+    unresolved = 0.0 if shape == "disk" else (h / 2) ** 2 / (2 * r_tip)
+    assert depth.max() < 1.05 * x_lin + unresolved
     if central:
-        assert depth.max() == pytest.approx(x_lin, rel=0.05)
-        assert v_rel == pytest.approx(mat.e_n * V_IMPACT, rel=0.08)
+        # "fast" resolves a contact in 15.5 steps, where symplectic Euler on the spring's true depth
+        # falls ~6 % short of the continuous peak (measured for the disk on the floor: 0.94 x_lin at
+        # 15.5 steps per contact, 0.99 at 40, 1.01 at 150); "paper" resolves it in 39
+        resolved = preset == "paper"
+        assert depth.max() == pytest.approx(x_lin, rel=0.05 if resolved else 0.1)
+        assert v_rel == pytest.approx(mat.e_n * V_IMPACT, rel=0.08 if resolved else 0.15)
     assert depth.max() < (0.11 if preset == "fast" else 0.011) * g.equivalent_diameter
     assert depth[-1] == 0.0
 
@@ -226,7 +238,10 @@ def extreme_grains() -> dict[str, Grain]:
         "R": min(recs, key=lambda r: r.R),
         "RCA": min(recs, key=lambda r: math.dist((r.R, r.C, r.A), (0.2, 0.7, 0.2))),
     }
-    assert pick["A"].A < 0.22 and pick["C"].C < 0.70 and pick["R"].R < 0.19
+    # each within the GA's tolerance of the grid's extreme target (cost < 5e-4: every descriptor
+    # within sqrt(5e-4) = 0.022 of it)
+    tol = math.sqrt(5e-4)
+    assert 0.2 + tol > pick["A"].A and 0.7 + tol > pick["C"].C and 0.2 + tol > pick["R"].R
     assert math.dist((pick["RCA"].R, pick["RCA"].C, pick["RCA"].A), (0.2, 0.7, 0.2)) < 0.12
     return {k: record_to_grain(r) for k, r in pick.items()}
 

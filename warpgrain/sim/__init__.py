@@ -26,17 +26,21 @@ Public API (other modules code against this; extend, don't break)::
     snap = state.numpy()   # {"positions": (n,2) m, "angles": (n,) rad, "velocities": (n,2) m/s,
                            #  "omegas": (n,) rad/s}, float64 copies (safe to keep)
     pairs = solver.contact_pairs(state)   # (m, 2) int64: grain pairs i<j whose shapes overlap now
+    force, torque = solver.contact_forces(state)   # (n, 2) N/m, (n,) N m/m of the contacts now
     solver.energy(state)   # {"kinetic", "potential", "elastic", "total"} J per m depth
+    solver.elastic_energy(state)   # J per m depth, the normal springs' now
+    solver.contact_tolerance   # m: how far the engine's contact geometry can be from the polygons'
+    phi, grad = model.phi(type_index, points)   # the narrowphase's distance field of a grain type
     solver.step(state_in, state_out, dt=None)   # one step; the only thing that advances time
     model.grain_types: list[Grain]; model.type_of_grain: (n,) int32; model.box: Box | None;
     model.walls: list[HalfPlane]; model.n_grains; model.params: Material; model.masses,
     model.inertias, model.radii: (n,) float64 (kg, kg m^2 per m depth; m)
     state = model.state(positions, angles=None, velocities=None, omegas=None); state.copy();
-    state.time (s), state.steps
+    state.time (s), state.steps, state.rest_clock (s the rest rule has held; carried across runs)
 
 Material fields (`warpgrain.sim.presets`): density kg/m^3; k_n, k_s kg/s^2 (N/m per m depth);
 mu; e_n, e_s; gravity m/s^2; global_damping 1/s; damping_speed m/s; dt_factor; rest_speed m/s;
-rest_time s; check_every steps; overlap_tol, energy_tol (blow-up); skin; max_node_step (speed
+rest_time s; rest_fraction; check_every steps; overlap_tol, energy_tol (blow-up); skin; max_node_step (speed
 limit of a step, in level-set cells: see "Time step" below); sleep_speed m/s,
 sleep_time s, sleep_force (sleeping grains, off by default: see below); name. Presets "paper"
 (Table 3) and "fast" (provisional, see presets.py); `get_preset(name)`; `PRESETS`.
@@ -50,6 +54,27 @@ inside). Broadphase: a cell grid on bounding circles (counting sort), with a ski
 is rebuilt only every few tens of steps. Narrowphase: the nodes of grain a are sampled in grain
 b's level set by bilinear interpolation, and the other way round; node chunks and nodes outside
 b's bounding circle are skipped first.
+
+What the narrowphase sees is the polygon (issue 13). The bilinear grid errs by ~h^2 / (8 r) on a
+surface of radius of curvature r (4e-4 m for the area-6 m^2 disk at h = d/40), more than the static
+overlaps of a packing at k_n = 1e11 (1e-6 to 1e-4 m), so it only *screens*: a node whose bilinear
+value is within its candidate band (h_node / 8) plus the grid's error bound of the surface gets
+the exact signed distance to the other grain's polygon and its exact normal, from a short list of
+candidate edges per grid cell (`warpgrain.shape.surface`; `Model.phi` evaluates the same field).
+And a light contact's lens (~2 sqrt(2 R delta) wide: 7 mm at 1e-5 m) falls between nodes 87 mm
+apart: so each patch also gets its deepest point *between* nodes, the maximum of the quartic through
+the penetrations of its five nodes nearest the contact, with the Lagrange-interpolated normal,
+position and lever arm (envelope theorem), added to the patch as one more node of 10x its boundary
+share (`kernels.pt_refine`); nodes within the candidate band but not yet inside start a patch, so a
+contact between nodes is seen. Where the penetration is not smooth (a corner of either grain: its
+second differences vanish beside the kink) or flat, the nodes stand as before. Measured: two area-6
+disks (4096-gon) pressed together by 1e-5 m push with k_n times the polygons' overlap to within
+`Solver.contact_tolerance`; a frictionless head-on pair at random orientations is deflected and
+spun by < 0.1 % of the impact speed (it was up to 5-6 %); tests/test_sim_fidelity.py.
+`Solver.contact_tolerance` (= `Model.contact_tolerance`): the engine follows a smooth curve through
+the nodes on the polygons, which strays from the polygon facets by their sagitta (2 x, one per
+grain; 1.3e-5 m for the default 720-gon disk), plus the quartic's error and float rounding; a
+geometric contact count with this gap tolerance sees every contact the engine makes.
 
 Contact law (Table 3 of the paper, linear spring-dashpot) and how forces scale with node count.
 DECISION: a contact's stiffness does not grow with the number of nodes in contact. Penetrating
@@ -93,9 +118,12 @@ Walls: the paper's box (floor y = 0, sides x = 0 and x = width, open top) and an
 (`HalfPlane`, e.g. `HalfPlane.incline(theta)`), with the same law. Gravity -y. Integrator:
 symplectic (semi-implicit) Euler, with a global damping of touching grains
 (`Material.global_damping`, 1/s in both presets, 0 turns it off) so that piles come to rest.
-Time step (automatic: dt_factor * sqrt(m_crit / k)), stopping rules (at rest: the fastest
-boundary point slower than `Material.rest_speed` for `Material.rest_time`) and blow-up
-detection: see `warpgrain.sim.solver`. Accuracy of the time step: the restitution of a contact
+Time step (automatic: dt_factor * sqrt(m_crit / k)), stopping rules (at rest, `solver.quiet`: every
+grain but max(1, floor(`Material.rest_fraction` n)) rattlers slower than `Material.rest_speed`, and
+the rms speed sqrt(2 KE / M) too, for `Material.rest_time`; the clock lives on the state, so a
+run continued by another call goes on counting) and blow-up detection (its energy reference is the
+start's total energy, elastic included, so a run may start mid-collision): see
+`warpgrain.sim.solver`. Accuracy of the time step: the restitution of a contact
 resolved in n steps is off by ~1/n and an elastic collision's energy by ~(pi/n)^2 (dt_factor
 0.2 gives n >= 15; verification tests use finer steps). Speed limit: `Solver.run` never lets a
 boundary point move more than ``Solver.max_node_move`` = `Material.max_node_step` (1.0) times the

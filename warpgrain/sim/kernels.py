@@ -23,8 +23,9 @@ per-grain type and a scene without sleep compiles no sleep code. Each kernel doe
   whose force was last evaluated with both asleep (at rest, so it is the static force: it adds the
   cached force instead), caches it otherwise, and sets ``wake`` of a sleeper touched by a grain
   faster than ``sleep_speed``; ``wall_forces`` likewise skips a sleeping grain's walls.
-- ``monitor``: reductions the host reads every few steps (max speed, displacement since the last
-  neighbour-list build, energies, deepest overlap, NaNs, bounding box).
+- ``monitor``: reductions the host reads every few steps (max speed, grains faster than the rest
+  speed, displacement since the last neighbour-list build, energies, deepest overlap, NaNs,
+  bounding box).
 
 Precision: absolute positions and angles are float64 whatever the float type; kernels work on
 positions relative to a grain's centre (or a wall's point), which float32 holds to ~1e-7 m, so
@@ -46,17 +47,28 @@ NS = 2 * NP
 """Tangential-history slots per pair and per grain-wall pair: one for every patch of both views."""
 GAP = 2
 """Penetrating nodes at most this many indices apart belong to the same patch."""
+VERTEX_WEIGHT = 10.0
+"""Boundary share of a patch's parabola vertex (`pt_refine`) in units of its node's: the vertex is
+the best estimate of a curved contact's depth, and with this weight the nodes beside it (up to
+~5 % shallower) pull the patch's Lehmer-mean depth below it by < 0.5 % (they would by ~3 % at
+weight 1, making the spring stiffen with depth and shifting the restitution)."""
+CURVED = 1.0e-4
+"""A patch is refined only where the penetration's second difference is below -CURVED * h (h the
+node spacing): radii of relative curvature below ~1e4 h; flatter faces, whose second differences
+are rounding noise, keep their nodes' mean."""
 LEHMER_Q = 12
 """Order of the Lehmer mean that defines a patch's depth (see the `warpgrain.sim` docstring);
 `upow` hard-codes it."""
 
 # patch scratch rows: float fields ...
 (PF_PX, PF_PY, PF_DMAX, PF_EXT, PF_SQ, PF_SQ1, PF_AX, PF_AY, PF_MX, PF_MY, PF_BQ, PF_BM, PF_DX,
- PF_DY) = range(14)
-NPF = 14
+ PF_DY, PF_BEST) = range(15)
+NPF = 15
 # ... and int fields
-PI_CNT, PI_FIRST, PI_LAST = range(3)
-NPI = 3
+PI_CNT, PI_FIRST, PI_LAST, PI_BEST = range(4)
+NPI = 4
+NOT_SEEN = -1.0e30
+"""PF_BEST of a patch before any node was seen (float32-representable)."""
 
 STAT_VMAX = 0
 STAT_DISP = 1
@@ -68,7 +80,8 @@ STAT_XMAX = 6
 STAT_YMIN = 7
 STAT_YMAX = 8
 STAT_NAN = 9
-N_STATS = 10
+STAT_NFAST = 10
+N_STATS = 11
 """Layout of the float64 monitor array the host reads."""
 
 COUNT_TESTS = 0
@@ -118,6 +131,14 @@ def _structs(dtype: str) -> SimpleNamespace:
         chunk_begin: wp.array(dtype=wp.int32)  # (C,) first node (global index)
         chunk_end: wp.array(dtype=wp.int32)  # (C,) one past the last node
         ls: wp.array(dtype=F)  # (L,) m, all level sets, row-major (iy * nx + ix) per type
+        t_band: wp.array(dtype=F)  # (T,) m, a node of the type nearer than this to a surface is a candidate
+        t_ls_err: wp.array(dtype=F)  # (T,) m, bound on |bilinear - exact| phi near the surface
+        t_poly_start: wp.array(dtype=wp.int32)  # (T,) first polygon vertex of the type
+        t_poly_count: wp.array(dtype=wp.int32)  # (T,) polygon vertices (= edges) of the type
+        poly_v: wp.array(dtype=V2)  # (P,) m, polygon vertices, local frame, counter-clockwise
+        poly_vn: wp.array(dtype=V2)  # (P,) unit outward pseudonormals at the vertices
+        ls_e_start: wp.array(dtype=wp.int32)  # (L,) first candidate edge of the cell (iy, ix), per type
+        ls_e_count: wp.array(dtype=wp.int32)  # (L,) candidate edges of the cell; 0 far from the surface
 
     @wp.struct
     class Grains:
@@ -286,6 +307,7 @@ def _base(dtype: str) -> SimpleNamespace:
         x_ref: wp.array(dtype=P2),
         overlap: wp.array(dtype=F),
         overlap_seen: wp.array(dtype=F),
+        rest_speed: F,
         stats: wp.array(dtype=wp.float64),
     ):
         i = wp.tid()
@@ -300,6 +322,8 @@ def _base(dtype: str) -> SimpleNamespace:
             return
         speed = wp.float64(wp.length(v) + wp.abs(w) * gr.radius[i])
         wp.atomic_max(stats, STAT_VMAX, speed)
+        if speed > wp.float64(rest_speed):
+            wp.atomic_add(stats, STAT_NFAST, wp.float64(1.0))
         wp.atomic_max(stats, STAT_DISP, wp.float64(wp.length(x - x_ref[i])))
         ke = HALF * (gr.mass[i] * wp.dot(v, v) + gr.inertia[i] * w * w)
         wp.atomic_add(stats, STAT_KE, wp.float64(ke))
@@ -586,9 +610,11 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool, sleeping: bool 
     def pt_init(pf: wp.array3d(dtype=F), pn: wp.array3d(dtype=wp.int32), p: int, s: int, kl: int):
         for f in range(NPF):
             pf[p, s, f] = ZERO
+        pf[p, s, PF_BEST] = F(NOT_SEEN)
         pn[p, s, PI_CNT] = 0
         pn[p, s, PI_FIRST] = kl
         pn[p, s, PI_LAST] = kl
+        pn[p, s, PI_BEST] = kl
 
     @wp.func
     def pt_rescale(pf: wp.array3d(dtype=F), p: int, s: int, new_max: F):
@@ -610,15 +636,10 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool, sleeping: bool 
         pf[p, s, PF_DMAX] = new_max
 
     @wp.func
-    def pt_add(pf: wp.array3d(dtype=F), pn: wp.array3d(dtype=wp.int32), p: int, s: int, kl: int, w: F, d: F,
-               r: V2, nw: V2):
-        if d > pf[p, s, PF_DMAX]:
-            pt_rescale(pf, p, s, d)
-            pf[p, s, PF_DX] = r[0]
-            pf[p, s, PF_DY] = r[1]
+    def pt_sums(pf: wp.array3d(dtype=F), p: int, s: int, w: F, d: F, r: V2, nw: V2, rn: F):
+        """Add (w > 0) or remove (w < 0) a node of depth d <= dmax to the patch's power sums."""
         u = d / pf[p, s, PF_DMAX]
         um, uq = upow(u)
-        rn = cross(r, nw)
         wq = w * uq
         wm = w * um
         pf[p, s, PF_PX] = pf[p, s, PF_PX] + wq * r[0]
@@ -631,8 +652,95 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool, sleeping: bool 
         pf[p, s, PF_MY] = pf[p, s, PF_MY] + wm * nw[1]
         pf[p, s, PF_BQ] = pf[p, s, PF_BQ] + wq * rn
         pf[p, s, PF_BM] = pf[p, s, PF_BM] + wm * rn
+
+    @wp.func
+    def pt_deepen(pf: wp.array3d(dtype=F), p: int, s: int, d: F, r: V2):
+        if d > pf[p, s, PF_DMAX]:
+            pt_rescale(pf, p, s, d)
+            pf[p, s, PF_DX] = r[0]
+            pf[p, s, PF_DY] = r[1]
+
+    @wp.func
+    def pt_add(pf: wp.array3d(dtype=F), pn: wp.array3d(dtype=wp.int32), p: int, s: int, kl: int, w: F, d: F,
+               r: V2, nw: V2):
+        pt_deepen(pf, p, s, d, r)
+        pt_sums(pf, p, s, w, d, r, nw, cross(r, nw))
         pn[p, s, PI_CNT] = pn[p, s, PI_CNT] + 1
         pn[p, s, PI_LAST] = kl
+
+    @wp.func
+    def pt_seen(pf: wp.array3d(dtype=F), pn: wp.array3d(dtype=wp.int32), p: int, s: int, kl: int, d: F):
+        """Note a candidate node (d = -phi, may be <= 0): the patch remembers the one nearest contact."""
+        if d > pf[p, s, PF_BEST]:
+            pf[p, s, PF_BEST] = d
+            pn[p, s, PI_BEST] = kl
+        pn[p, s, PI_LAST] = kl
+
+    @wp.func
+    def pt_refine(pf: wp.array3d(dtype=F), pn: wp.array3d(dtype=wp.int32), p: int, s: int, w: F, h: F,
+                  d0: F, e2m: F, e1m: F, e1p: F, e2p: F, r2m: V2, r1m: V2, r0: V2, r1p: V2, r2p: V2,
+                  n2m: V2, n1m: V2, n0: V2, n1p: V2, n2p: V2):
+        """Add to the patch the deepest point of the quartic through its node nearest to contact
+        (depth d0, position r0, normal n0) and that node's two neighbours on either side along the
+        boundary (depths d0 + e2m, d0 + e1m, d0 + e1p, d0 + e2p: the differences are passed because
+        they can be known more precisely than the depths), as one more node of ``VERTEX_WEIGHT``
+        times the node's boundary share w (h: the node spacing).
+
+        Why: two surfaces that overlap by delta meet in a lens ~2 sqrt(2 R delta) wide, far narrower
+        than the node spacing for the overlaps of a static packing, so the deepest point usually lies
+        between nodes; and a force taken at a node off the true deepest point is tilted by the node's
+        offset over the radius (a sideways force of a few %). Near a smooth contact the penetration
+        along the boundary is smooth: its maximum between the nodes is found on the quartic through
+        five nodes (a parabola through three errs by ~h^4 / (8 R^3), 20 % of a 1e-5 m overlap of the
+        paper's disks), and by the envelope theorem the gradient of that depth is the Lagrange
+        interpolation of the five nodes' normals at the maximum (and likewise its position and lever
+        arm). The point is added, not swapped for the node: where two nodes are equally deep (a
+        contact midway between them) both stay and the patch stays symmetric; with its weight it
+        dominates the patch's Lehmer mean in a curved contact, of which it is the deepest point.
+
+        Only where the penetration is smooth: its second differences one node further on either side
+        must be at least half the central one, which must be below -CURVED h. A corner (of either
+        grain) makes a kink, whose second differences vanish away from it; a polynomial through a
+        kink would overshoot the true depth by up to an eighth of the node spacing, so there the
+        nodes stand as they are (as they do on flat faces)."""
+        c = e1m + e1p
+        c_in = e2m - F(2.0) * e1m
+        c_out = e2p - F(2.0) * e1p
+        if not (c < -F(CURVED) * h and c_in <= HALF * c and c_out <= HALF * c):
+            return
+        # derivatives at the node of the quartic through the five samples (t in node spacings)
+        p1 = (e2m - F(8.0) * e1m + F(8.0) * e1p - e2p) / F(12.0)
+        p2 = (-e2m + F(16.0) * e1m + F(16.0) * e1p - e2p) / F(12.0)
+        p3 = (-e2m + F(2.0) * e1m - F(2.0) * e1p + e2p) * HALF
+        p4 = e2m - F(4.0) * e1m - F(4.0) * e1p + e2p
+        t = ZERO
+        if p2 < ZERO:
+            t = wp.clamp(-p1 / p2, -HALF, HALF)
+        for _it in range(2):  # Newton on p'(t) = 0 from the parabola's vertex
+            f1 = p1 + p2 * t + HALF * p3 * t * t + p4 * t * t * t / F(6.0)
+            f2 = p2 + p3 * t + HALF * p4 * t * t
+            if f2 < ZERO:
+                t = wp.clamp(t - f1 / f2, -HALF, HALF)
+        ds = d0 + t * (p1 + t * (HALF * p2 + t * (p3 / F(6.0) + t * p4 / F(24.0))))
+        if ds <= wp.max(d0, ZERO):
+            return  # no deeper point between the nodes (or Newton left the maximum)
+        # five-point Lagrange weights at t
+        a2 = t + F(2.0)
+        a1 = t + ONE
+        b1 = t - ONE
+        b2 = t - F(2.0)
+        l2m = a1 * t * b1 * b2 / F(24.0)
+        l1m = -a2 * t * b1 * b2 / F(6.0)
+        l0 = a2 * a1 * b1 * b2 / F(4.0)
+        l1p = -a2 * a1 * t * b2 / F(6.0)
+        l2p = a2 * a1 * t * b1 / F(24.0)
+        g = n2m * l2m + n1m * l1m + n0 * l0 + n1p * l1p + n2p * l2p
+        r = r2m * l2m + r1m * l1m + r0 * l0 + r1p * l1p + r2p * l2p
+        rn = (l2m * cross(r2m, n2m) + l1m * cross(r1m, n1m) + l0 * cross(r0, n0) + l1p * cross(r1p, n1p)
+              + l2p * cross(r2p, n2p))
+        pn[p, s, PI_CNT] = pn[p, s, PI_CNT] + 1
+        pt_deepen(pf, p, s, ds, r)
+        pt_sums(pf, p, s, F(VERTEX_WEIGHT) * w, ds, r, g, rn)
 
     @wp.func
     def pt_shift(pf: wp.array3d(dtype=F), p: int, s: int, dlt: V2):
@@ -646,6 +754,9 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool, sleeping: bool 
 
     @wp.func
     def pt_merge(pf: wp.array3d(dtype=F), pn: wp.array3d(dtype=wp.int32), p: int, dst: int, src: int):
+        if pf[p, src, PF_BEST] > pf[p, dst, PF_BEST]:
+            pf[p, dst, PF_BEST] = pf[p, src, PF_BEST]
+            pn[p, dst, PI_BEST] = pn[p, src, PI_BEST]
         if pf[p, src, PF_DMAX] > pf[p, dst, PF_DMAX]:
             pf[p, dst, PF_DX] = pf[p, src, PF_DX]
             pf[p, dst, PF_DY] = pf[p, src, PF_DY]
@@ -653,11 +764,12 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool, sleeping: bool 
         pt_rescale(pf, p, dst, m)
         pt_rescale(pf, p, src, m)
         for f in range(NPF):
-            if f != PF_DMAX and f != PF_EXT and f != PF_DX and f != PF_DY:
+            if f != PF_DMAX and f != PF_EXT and f != PF_DX and f != PF_DY and f != PF_BEST:
                 pf[p, dst, f] = pf[p, dst, f] + pf[p, src, f]
         pf[p, dst, PF_EXT] = wp.max(pf[p, dst, PF_EXT], pf[p, src, PF_EXT])
         pn[p, dst, PI_CNT] = pn[p, dst, PI_CNT] + pn[p, src, PI_CNT]
         pn[p, src, PI_CNT] = 0
+        pf[p, src, PF_BEST] = F(NOT_SEEN)  # merged away: nothing left to refine
 
     @wp.func
     def pt_close(pf: wp.array3d(dtype=F), pn: wp.array3d(dtype=wp.int32), p: int, base: int, n_patch: int,
@@ -685,6 +797,104 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool, sleeping: bool 
         c = xo + V2(pf[p, s, PF_PX], pf[p, s, PF_PY]) * inv
         xd = xo + V2(pf[p, s, PF_DX], pf[p, s, PF_DY])
         return rr * pf[p, s, PF_DMAX], rr, g, h, c, xd
+
+    @wp.func
+    def surface_exact(geo: Geometry, tb: int, cell: int, q: V2, phi_b: F, g_b: V2):
+        """Exact signed distance of q (b's local frame) to b's polygon and its outward gradient, from
+        the cell's candidate edges (`warpgrain.shape.surface`); the bilinear values far from it."""
+        cnt = geo.ls_e_count[cell]
+        if cnt == 0:
+            return phi_b, g_b
+        p0 = geo.t_poly_start[tb]
+        nv = geo.t_poly_count[tb]
+        e = geo.ls_e_start[cell]
+        best = F(1.0e30)
+        bt = ZERO
+        be = int(0)  # noqa: UP018 - a Warp dynamic variable, not a constant
+        for k in range(cnt):
+            ee = e + k
+            if ee >= nv:
+                ee -= nv
+            e1 = ee + 1
+            if e1 == nv:
+                e1 = 0
+            va = geo.poly_v[p0 + ee]
+            ab = geo.poly_v[p0 + e1] - va
+            t = wp.clamp(wp.dot(q - va, ab) / wp.dot(ab, ab), ZERO, ONE)
+            dv = q - va - ab * t
+            dd = wp.dot(dv, dv)
+            if dd < best:
+                best = dd
+                bt = t
+                be = ee
+        e1 = be + 1
+        if e1 == nv:
+            e1 = 0
+        va = geo.poly_v[p0 + be]
+        ab = geo.poly_v[p0 + e1] - va
+        dv = q - va - ab * bt
+        dist = wp.sqrt(best)
+        n = V2(ab[1], -ab[0]) / wp.length(ab)  # outward normal of a counter-clockwise edge
+        outside = wp.dot(q - va, n) > ZERO
+        if bt <= ZERO or bt >= ONE:
+            # closest point is a vertex: its pseudonormal decides the side, the direction to it is
+            # the gradient (the edge normal where q is too close for that direction to be resolved)
+            vi = be
+            if bt >= ONE:
+                vi = e1
+            outside = wp.dot(dv, geo.poly_vn[p0 + vi]) > ZERO
+            if dist > F(1.0e-6) * geo.t_h_node[tb]:
+                n = dv / dist
+                if not outside:
+                    n = -n
+            else:
+                n = geo.poly_vn[p0 + vi]
+        if outside:
+            return dist, n
+        return -dist, n
+
+    @wp.func
+    def phi_at(geo: Geometry, tb: int, q: V2):
+        """(phi, gradient) of grain type tb at q (its local frame): exact near the surface, bilinear
+        elsewhere; ten cells outside for points off the level-set grid."""
+        org = geo.t_ls_origin[tb]
+        inv_h = geo.t_ls_inv_h[tb]
+        nx = geo.t_ls_nx[tb]
+        gx = (q[0] - org[0]) * inv_h
+        gy = (q[1] - org[1]) * inv_h
+        if gx < ZERO or gy < ZERO or gx >= F(nx - 1) or gy >= F(geo.t_ls_ny[tb] - 1):
+            return F(10.0) / inv_h, V2()
+        ix = int(gx)
+        iy = int(gy)
+        fx = gx - F(ix)
+        fy = gy - F(iy)
+        b0 = geo.t_ls_start[tb] + iy * nx + ix
+        v00 = geo.ls[b0]
+        v10 = geo.ls[b0 + 1]
+        v01 = geo.ls[b0 + nx]
+        v11 = geo.ls[b0 + nx + 1]
+        a0 = v00 + (v10 - v00) * fx
+        a1 = v01 + (v11 - v01) * fx
+        phi = a0 + (a1 - a0) * fy
+        g = V2(((v10 - v00) * (ONE - fy) + (v11 - v01) * fy) * inv_h, (a1 - a0) * inv_h)
+        return surface_exact(geo, tb, b0, q, phi, g)
+
+    @wp.func
+    def node_depth(geo: Geometry, tb: int, k: int, cr: F, sr: F, o: V2, ca: F, sa: F, cb: F, sb: F, sgn: F):
+        """Penetration -phi of node k (global index) in grain b, its position relative to its own
+        grain's centre and b's normal there (world axes, direction of the force on the pair's first
+        grain)."""
+        pk = geo.node_pos[k]
+        phi, g = phi_at(geo, tb, rot(cr, sr, pk) + o)
+        return -phi, rot(ca, sa, pk), rot(cb, sb, g) * sgn
+
+    @wp.func
+    def wrap(k: int, n: int):
+        if k < 0:
+            return k + n
+        if k >= n:
+            return k - n
+        return k
 
     @wp.func
     def patch_force(
@@ -870,6 +1080,8 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool, sleeping: bool 
             inv_h = geo.t_ls_inv_h[tb]
             node0 = geo.t_node_start[ta]
             c0 = geo.t_chunk_start[ta]
+            band = geo.t_band[ta]
+            screen = band + geo.t_ls_err[tb]
             cur = int(-1)  # noqa: UP018 - a Warp dynamic variable, not a constant
             last_k = int(-1000)  # noqa: UP018 - a Warp dynamic variable, not a constant
             for ch in range(c0, c0 + geo.t_chunk_count[ta]):
@@ -900,20 +1112,38 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool, sleeping: bool 
                     a0 = v00 + (v10 - v00) * fx
                     a1 = v01 + (v11 - v01) * fx
                     phi = a0 + (a1 - a0) * fy
-                    if phi >= ZERO:
+                    if phi >= screen:
                         continue
-                    # gradient of the bilinear interpolant, b's frame -> world, force on i
-                    gxv = ((v10 - v00) * (ONE - fy) + (v11 - v01) * fy) * inv_h
-                    gyv = (a1 - a0) * inv_h
-                    nw = rot(cb, sb, V2(gxv, gyv)) * sgn
+                    # near the surface: the exact distance to b's polygon and its normal
+                    gb = V2(((v10 - v00) * (ONE - fy) + (v11 - v01) * fy) * inv_h, (a1 - a0) * inv_h)
+                    phi, gb = surface_exact(geo, tb, b0, q, phi, gb)
+                    if phi >= band:
+                        continue
                     kl = k - node0
                     if cur < 0 or kl - last_k > GAP:  # noqa: SIM102
                         if cur < NP - 1:
                             cur += 1
                             pt_init(pf, pn, p, base + cur, kl)
                     last_k = kl
-                    pt_add(pf, pn, p, base + cur, kl, geo.node_w[k], -phi, rot(ca, sa, pk), nw)
-            pt_close(pf, pn, p, base, cur + 1, geo.t_node_count[ta], geo.t_h_node[ta])
+                    pt_seen(pf, pn, p, base + cur, kl, -phi)
+                    if phi < ZERO:
+                        # b's normal, b's frame -> world, as the force on i
+                        nw = rot(cb, sb, gb) * sgn
+                        pt_add(pf, pn, p, base + cur, kl, geo.node_w[k], -phi, rot(ca, sa, pk), nw)
+            n_a = geo.t_node_count[ta]
+            pt_close(pf, pn, p, base, cur + 1, n_a, geo.t_h_node[ta])
+            for s in range(base, base + cur + 1):
+                if pf[p, s, PF_BEST] <= HALF * F(NOT_SEEN):
+                    continue  # an empty slot (merged into another patch by pt_close)
+                kb = pn[p, s, PI_BEST]
+                dmm, rmm, nmm = node_depth(geo, tb, node0 + wrap(kb - 2, n_a), cr, sr, o, ca, sa, cb, sb, sgn)
+                dm, rm, nm = node_depth(geo, tb, node0 + wrap(kb - 1, n_a), cr, sr, o, ca, sa, cb, sb, sgn)
+                d0, r0, nb0 = node_depth(geo, tb, node0 + kb, cr, sr, o, ca, sa, cb, sb, sgn)
+                dp, rp, np_ = node_depth(geo, tb, node0 + wrap(kb + 1, n_a), cr, sr, o, ca, sa, cb, sb, sgn)
+                dpp, rpp, npp = node_depth(geo, tb, node0 + wrap(kb + 2, n_a), cr, sr, o, ca, sa, cb, sb, sgn)
+                samples += 5
+                pt_refine(pf, pn, p, s, geo.node_w[node0 + kb], geo.t_h_node[ta], d0, dmm - d0, dm - d0,
+                          dp - d0, dpp - d0, rmm, rm, r0, rp, rpp, nmm, nm, nb0, np_, npp)
             if dirn == 0:
                 n0 = cur + 1
             else:
@@ -1074,6 +1304,8 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool, sleeping: bool 
         c0 = geo.t_chunk_start[t]
         c1 = c0 + geo.t_chunk_count[t]
         h_node = geo.t_h_node[t]
+        n_nodes = geo.t_node_count[t]
+        band = geo.t_band[t]
         f_tot = V2()
         tq_tot = ZERO
         tests = int(0)  # noqa: UP018 - a Warp dynamic variable, not a constant
@@ -1093,13 +1325,13 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool, sleeping: bool 
             last_k = int(-1000)  # noqa: UP018 - a Warp dynamic variable, not a constant
             for ch in range(c0, c1):
                 xc = x + rot(c, s, geo.chunk_center[ch])
-                if wp.dot(xc, nw) >= geo.chunk_radius[ch]:
+                if wp.dot(xc, nw) >= geo.chunk_radius[ch] + band:
                     continue
                 for k in range(geo.chunk_begin[ch], geo.chunk_end[ch]):
                     r = rot(c, s, geo.node_pos[k])
                     tests += 1
                     phi = wp.dot(x + r, nw)
-                    if phi >= ZERO:
+                    if phi >= band:
                         continue
                     kl = k - node0
                     if cur < 0 or kl - last_k > GAP:  # noqa: SIM102
@@ -1107,8 +1339,23 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool, sleeping: bool 
                             cur += 1
                             pt_init(pf, pn, i, cur, kl)
                     last_k = kl
-                    pt_add(pf, pn, i, cur, kl, geo.node_w[k], -phi, r, nw)
-            pt_close(pf, pn, i, 0, cur + 1, geo.t_node_count[t], h_node)
+                    pt_seen(pf, pn, i, cur, kl, -phi)
+                    if phi < ZERO:
+                        pt_add(pf, pn, i, cur, kl, geo.node_w[k], -phi, r, nw)
+            pt_close(pf, pn, i, 0, cur + 1, n_nodes, h_node)
+            for sp in range(cur + 1):
+                if pf[i, sp, PF_BEST] <= HALF * F(NOT_SEEN):
+                    continue  # an empty slot (merged into another patch by pt_close)
+                kb = pn[i, sp, PI_BEST]
+                rmm = rot(c, s, geo.node_pos[node0 + wrap(kb - 2, n_nodes)])
+                rm = rot(c, s, geo.node_pos[node0 + wrap(kb - 1, n_nodes)])
+                r0 = rot(c, s, geo.node_pos[node0 + kb])
+                rp = rot(c, s, geo.node_pos[node0 + wrap(kb + 1, n_nodes)])
+                rpp = rot(c, s, geo.node_pos[node0 + wrap(kb + 2, n_nodes)])
+                # depths relative to the nearest node's, from position differences (exact for a plane)
+                pt_refine(pf, pn, i, sp, geo.node_w[node0 + kb], h_node, -wp.dot(x + r0, nw),
+                          -wp.dot(rmm - r0, nw), -wp.dot(rm - r0, nw), -wp.dot(rp - r0, nw),
+                          -wp.dot(rpp - r0, nw), rmm, rm, r0, rp, rpp, nw, nw, nw, nw, nw)
 
             old_flags = int(0)  # noqa: UP018 - a Warp dynamic variable, not a constant
             old_xi = V4()
@@ -1165,7 +1412,18 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool, sleeping: bool 
         wp.atomic_add(counters, COUNT_TESTS, wp.float64(tests))
         wp.atomic_add(counters, COUNT_CONTACTS, wp.float64(n_contacts))
 
+    @wp.kernel(module="unique", enable_backward=False)
+    def probe_phi(geo: Geometry, t: int, points: wp.array(dtype=V2), phi: wp.array(dtype=F),
+                  grad: wp.array(dtype=V2)):
+        """phi and its gradient of grain type t at points of its local frame, as the narrowphase
+        sees them (for tests and diagnostics)."""
+        k = wp.tid()
+        f, g = phi_at(geo, t, points[k])
+        phi[k] = f
+        grad[k] = g
+
     ns = SimpleNamespace(**vars(base))
+    ns.probe_phi = probe_phi
     ns.pair_forces = pair_forces
     ns.wall_forces = wall_forces
     ns.integrate = _integrator(dtype, sleeping).integrate

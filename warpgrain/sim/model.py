@@ -16,6 +16,7 @@ import warp as wp
 
 from warpgrain.errors import UserError
 from warpgrain.shape.grain import Grain
+from warpgrain.shape.surface import bilinear_error_bound, cell_edge_ranges, vertex_pseudonormals
 from warpgrain.sim import kernels as kn
 from warpgrain.sim.presets import Material, get_preset
 
@@ -23,6 +24,15 @@ wp.config.quiet = True  # older Warp
 if hasattr(wp, "LOG_WARNING"):
     wp.config.log_level = wp.LOG_WARNING  # Warp >= 1.12: no "module loaded" chatter
 _wp_ready = False
+
+CANDIDATE_BAND = 1.0 / 8.0
+"""A node nearer than this fraction of its node spacing to another grain's surface is a contact
+candidate: the penetration along a boundary near a contact is a parabola whose vertex lies within
+half a node spacing h of the nearest node, so it is at most (h/2)^2 / (2 R) above that node's value
+for surfaces of relative radius of curvature R; h/8 covers every R >= h (see `kernels.pt_refine`)."""
+LS_ERR_SAFETY = 1.5
+"""Factor on the sampled bound of the bilinear level-set error used to screen nodes (the bound is
+a maximum over a sub-grid, so the true maximum can be a little larger)."""
 
 SPECIALISATIONS = ("frictionless", "single_type", "no_sleep")
 """Kernel specialisations a scene gets where it allows them: "frictionless" (mu = 0: no tangential
@@ -97,6 +107,21 @@ class Box:
             HalfPlane((0.0, 0.0), (1.0, 0.0)),
             HalfPlane((float(self.width), 0.0), (-1.0, 0.0)),
         ]
+
+
+def facet_sagitta(vertices: np.ndarray, smooth_turn: float = 0.3) -> float:
+    """m: the largest distance between a polygon's facets and a smooth curve through its vertices,
+    estimated per edge as L (|a_0| + |a_1|) / 16 from its length L and the turning angles a at its
+    ends (a circular arc of turning a over a chord L bulges by L a / 8). Edges next to a vertex
+    that turns by more than ``smooth_turn`` rad are real corners, not facets of a curve, and left out."""
+    v = np.asarray(vertices, dtype=np.float64)
+    e = np.roll(v, -1, axis=0) - v
+    length = np.hypot(*e.T)
+    heading = np.arctan2(e[:, 1], e[:, 0])
+    turn = np.abs((heading - np.roll(heading, 1) + np.pi) % (2.0 * np.pi) - np.pi)  # at vertex i
+    t0, t1 = turn, np.roll(turn, -1)  # at the start and the end of edge i
+    smooth = (t0 < smooth_turn) & (t1 < smooth_turn)
+    return float(np.max(length * (t0 + t1) / 16.0, where=smooth, initial=0.0))
 
 
 def _chunks(n_nodes: int) -> list[tuple[int, int]]:
@@ -189,12 +214,16 @@ class Model:
         node_start, node_count, chunk_start, chunk_count = [], [], [], []
         radius, h_node, ls_start, ls_nx, ls_ny, ls_origin, ls_inv_h = [], [], [], [], [], [], []
         nodes, weights, c_center, c_radius, c_begin, c_end, ls_values = [], [], [], [], [], [], []
+        poly_start, poly_count, poly_v, poly_vn, e_start, e_count, ls_err = [], [], [], [], [], [], []
+        sagitta: list[float] = []
+        bands = np.array([CANDIDATE_BAND * g.perimeter / len(g.nodes) for g in self.grain_types])
+        band_max = float(bands.max())
         self.type_mass = np.zeros(len(self.grain_types))
         self.type_inertia = np.zeros(len(self.grain_types))
         self.type_radius = np.zeros(len(self.grain_types))
         self.type_d_eq = np.zeros(len(self.grain_types))
         self.type_ls_spacing = np.zeros(len(self.grain_types))
-        n_off = c_off = l_off = 0
+        n_off = c_off = l_off = p_off = 0
         for t, g in enumerate(self.grain_types):
             if not isinstance(g, Grain):
                 raise UserError(f"grain type {t} is not a Grain (got {type(g).__name__})")
@@ -217,10 +246,23 @@ class Model:
             nodes.append(pts)
             weights.append(w)
             ny, nx = ls.values.shape
-            # Margin of a quarter cell: the bilinear interpolant of the distance can dip below zero just
-            # outside the polygon only where the distance is concave (outside reflex corners, well
-            # inside the bounding circle); at the bounding circle the boundary is convex.
-            r = max(g.bounding_radius, float(np.max(np.hypot(*pts.T)))) + 0.25 * ls.spacing
+            # Margin: a quarter cell, because the bilinear interpolant of the distance can dip below
+            # zero just outside the polygon where the distance is concave (outside reflex corners,
+            # well inside the bounding circle; at the bounding circle the boundary is convex); and at
+            # least the widest candidate band, so candidates just outside the surface are not culled.
+            r = max(g.bounding_radius, float(np.max(np.hypot(*pts.T)))) + max(0.25 * ls.spacing, band_max)
+            verts = np.asarray(g.vertices, dtype=np.float64)
+            err = LS_ERR_SAFETY * bilinear_error_bound(verts, ls, 2.0 * band_max) + 1e-7 * ls.spacing
+            e0, ec = cell_edge_ranges(verts, ls, band_max + 2.0 * err + ls.spacing)
+            poly_start.append(p_off)
+            poly_count.append(len(verts))
+            poly_v.append(verts)
+            poly_vn.append(vertex_pseudonormals(verts))
+            e_start.append(e0.ravel())
+            e_count.append(ec.ravel())
+            ls_err.append(err)
+            sagitta.append(facet_sagitta(verts))
+            p_off += len(verts)
             radius.append(r)
             h_node.append(g.perimeter / n)
             ls_start.append(l_off)
@@ -269,6 +311,22 @@ class Model:
         geo.chunk_begin = i32(c_begin)
         geo.chunk_end = i32(c_end)
         geo.ls = fl(np.concatenate(ls_values))
+        geo.t_band = fl(bands)
+        geo.t_ls_err = fl(ls_err)
+        geo.t_poly_start = i32(poly_start)
+        geo.t_poly_count = i32(poly_count)
+        geo.poly_v = v2(np.concatenate(poly_v))
+        geo.poly_vn = v2(np.concatenate(poly_vn))
+        geo.ls_e_start = i32(np.concatenate(e_start))
+        geo.ls_e_count = i32(np.concatenate(e_count))
+        self.type_ls_error: np.ndarray = np.asarray(ls_err)
+        """(T,) float64, m: bound on the bilinear level-set error near each type's surface (the
+        engine uses the exact polygon distance there; this only screens far nodes)."""
+        self.type_facet_sagitta: np.ndarray = np.asarray(sagitta)
+        """(T,) float64, m: how far a smooth curve through each type's polygon vertices strays from
+        its facets (`facet_sagitta`)."""
+        self.type_band: np.ndarray = bands
+        """(T,) float64, m: candidate band of each type's nodes (`CANDIDATE_BAND` of the node spacing)."""
         self.geometry = geo
         self.type_node_count = np.asarray(node_count)
 
@@ -310,6 +368,36 @@ class Model:
         self.wall_normal = wp.array(nrm, dtype=self.k.V2, device=self.device)
 
     # ------------------------------------------------------------------ derived
+    @property
+    def contact_tolerance(self) -> float:
+        """m: bound on how far the engine's contact geometry strays from the exact polygons'.
+
+        The penetration between nodes comes from a quartic through five nodes' exact polygon
+        distances (`kernels.pt_refine`), i.e. from a smooth curve through the polygon, which strays
+        from the facets by up to their sagitta on each grain (2 x the largest `facet_sagitta`),
+        plus the quartic's own error on a circle of the grain's equivalent radius r_eq at node
+        spacing h (~h^6 / r_eq^5), plus float rounding of local coordinates. A geometric count of
+        contacts with this gap tolerance includes every contact the engine makes."""
+        h = self.type_band / CANDIDATE_BAND
+        r_eq = 0.5 * self.type_d_eq
+        model_err = float(np.max(h**6 / r_eq**5))
+        eps = 4.0 * float(np.finfo(self.np_float).eps) * float(self.type_radius.max())
+        return 2.0 * float(self.type_facet_sagitta.max()) + model_err + eps
+
+    def phi(self, type_index: int, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The signed distance (N,) m and its gradient (N, 2) of grain type ``type_index`` at
+        ``points`` (N, 2) m of its local frame, as the engine's narrowphase evaluates them: the exact
+        polygon distance near the surface, the bilinear level set elsewhere, 10 cells outside the
+        grid. For tests and diagnostics (one kernel launch)."""
+        pts = np.asarray(points, dtype=self.np_float).reshape(-1, 2)
+        dev, F, V2 = self.device, self.k.F, self.k.V2
+        q = wp.array(pts, dtype=V2, device=dev)
+        phi = wp.zeros(len(pts), dtype=F, device=dev)
+        grad = wp.zeros(len(pts), dtype=V2, device=dev)
+        wp.launch(self.k.probe_phi, dim=len(pts), inputs=[self.geometry, int(type_index), q, phi, grad],
+                  device=dev)
+        return phi.numpy().astype(np.float64), grad.numpy().astype(np.float64).reshape(-1, 2)
+
     @property
     def n_walls(self) -> int:
         """Number of half-plane walls (3 for the paper's box)."""

@@ -60,10 +60,15 @@ class Material:
     """Automatic dt = dt_factor * sqrt(m_crit / max(k_n, k_s)) (see `Solver.stable_dt`).
     Symplectic Euler is stable up to dt_factor = 2 (undamped); 0.2 resolves a contact in >= 15 steps."""
     rest_speed: float = 0.01
-    """At rest: the fastest boundary point of any grain (|v| + |omega| r_bound) moves slower
-    than this, m/s ..."""
+    """At rest (`warpgrain.sim.solver.at_rest`), m/s: the fastest boundary point (|v| + |omega|
+    r_bound) of all grains but at most ``rest_fraction`` of them (at least one: a rattler may rock in
+    its cage) is slower than this, and so is the rms speed of the whole packing (sqrt(2 KE / total
+    mass), which bounds what the exempt grains may carry) ..."""
     rest_time: float = 0.25
     """... continuously for this long, s (converted to ceil(rest_time / dt) steps)."""
+    rest_fraction: float = 0.01
+    """Fraction of the grains (rounded down, but at least one) exempt from the ``rest_speed``
+    test on their own: rattlers that rock in their cages. The rms-speed test still holds them."""
     check_every: int = 64
     """Most steps between two host-side checks (rest, blow-up, neighbour list); a power of two."""
     overlap_tol: float = 0.2
@@ -108,6 +113,10 @@ class Material:
             value = getattr(self, key)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise UserError(f"material parameter {key} must be a positive finite number, got {value!r}")
+        if not (isinstance(self.rest_fraction, (int, float)) and 0.0 <= self.rest_fraction < 1.0):
+            raise UserError(
+                f"material parameter rest_fraction must lie in [0, 1), got {self.rest_fraction!r}"
+            )
         for key in ("mu", "rest_speed", "skin", "gravity", "global_damping", "damping_speed"):
             value = getattr(self, key)
             number = isinstance(value, (int, float))

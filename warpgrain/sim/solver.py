@@ -8,11 +8,14 @@ per-step work. After each chunk the host reads ~10 numbers (the monitor) and dec
 
 - blow-up -> `SimulationUnstable` (NaN or infinite values; a penetration deeper than
   ``overlap_tol`` of the smaller grain's equivalent diameter; kinetic + gravitational energy above
-  its start value by more than ``energy_tol`` of max(initial kinetic energy, total weight * mean
-  equivalent diameter); a boundary point moving more than a quarter of the smallest
+  the start's *total* energy (kinetic + gravitational + elastic, so a run may start mid-collision)
+  by more than ``energy_tol`` of max(initial kinetic + elastic energy, total weight * mean
+  equivalent diameter): in a dissipative run kinetic + gravitational energy can never exceed the
+  start's total; a boundary point moving more than a quarter of the smallest
   equivalent radius in one (sub-)step; a chunk that would need more than 2^10 sub-steps per dt);
-- at rest -> stop (the fastest boundary point, |v| + |omega| r_bound, stayed below
-  ``rest_speed`` at every check for at least ``rest_time`` / dt steps);
+- at rest -> stop (`quiet`: all grains but a few rattlers (``rest_fraction``) slower than
+  ``rest_speed``, and the rms speed too, at every check for at least ``rest_time``; the clock is
+  kept on the state, so a run continued by another call goes on counting);
 - neighbour-list rebuild: pairs are listed when their bounding circles come within a skin
   (``skin`` * largest bounding radius); the list is rebuilt before any grain can have moved half
   the skin, predicted as displacement so far + 2 v_max K dt + g (K dt)^2 for the next K steps
@@ -52,6 +55,26 @@ from warpgrain.sim.state import ContactState, State
 
 MAX_SUBSTEP_LEVEL = 10
 """`Solver.run` sub-steps down to dt / 2^MAX_SUBSTEP_LEVEL, no further (then it raises)."""
+
+
+def quiet(
+    n_fast: float,
+    kinetic_energy: float,
+    n_grains: int,
+    total_mass: float,
+    rest_speed: float,
+    rest_fraction: float,
+) -> bool:
+    """The rest test of one check: at most max(1, floor(``rest_fraction`` * n)) grains have a
+    boundary point faster than ``rest_speed`` (m/s; ``n_fast`` counts them), and the rms speed
+    sqrt(2 KE / total mass) is below ``rest_speed`` too (KE in J per m depth, mass in kg per m).
+
+    Why both: the first lets a rattler rock in its cage (the old rule, every grain slower than
+    rest_speed, never ended on such piles), the second bounds what the exempt grains may carry
+    (with one grain it is the old rule, as an energy)."""
+    allowed = max(1, math.floor(rest_fraction * n_grains))
+    rms = math.sqrt(max(2.0 * kinetic_energy, 0.0) / total_mass) if total_mass > 0 else math.inf
+    return n_fast <= allowed and rms < rest_speed
 
 
 class SimulationUnstable(UserError):  # noqa: N818 - public name
@@ -181,6 +204,10 @@ class Solver:
         """Neighbour-list skin, m."""
         self.max_node_move: float = p.max_node_step * float(model.type_ls_spacing.min())
         """m, the most a boundary point may move in one step of `run` (else it sub-steps)."""
+        self.contact_tolerance: float = model.contact_tolerance
+        """m: how far the engine's view of a contact can be from the exact polygons' (see
+        `Model.contact_tolerance`); a geometric contact count with this gap tolerance sees every
+        contact the engine sees."""
         self.steps_per_s = float("nan")
         self.node_checks_per_s = float("nan")
         self.last_report: RunReport | None = None
@@ -351,6 +378,7 @@ class Solver:
                 s.contacts.x_ref,
                 self._overlap,
                 self._overlap_seen,
+                m.k.F(m.params.rest_speed),
                 self._stats,
             ],
             device=m.device,
@@ -649,15 +677,19 @@ class Solver:
         self._counters.zero_()
         st = self._read_stats(state)
         self._check_finite(st, state)
-        e0 = st[kn.STAT_KE] + st[kn.STAT_PE]
+        # the elastic energy stored in the start's contacts may come back as kinetic energy
+        el0 = self.elastic_energy(state)
+        e0 = st[kn.STAT_KE] + st[kn.STAT_PE] + el0
         d_mean = float(np.mean(m.type_d_eq[m.type_of_grain]))
-        e_scale = max(st[kn.STAT_KE], float(m.masses.sum()) * p.gravity * d_mean, 1e-300)
+        total_mass = float(m.masses.sum())
+        e_scale = max(st[kn.STAT_KE] + el0, total_mass * p.gravity * d_mean, 1e-300)
 
         done_t = 0  # ticks simulated in this run
         done_n = 0  # steps taken in this run
         substeps = 0
         max_level = 0
-        rest_acc = -1  # ticks since the first of the consecutive checks below rest_speed
+        # ticks since the first of the consecutive quiet checks (-1: not quiet now), from the state
+        rest_acc = int(round(state.rest_clock / self.dt * tps)) if state.rest_clock >= 0 else -1
         at_rest = False
         half_skin = 0.5 * self.skin
         move = self.max_node_move
@@ -737,17 +769,18 @@ class Solver:
             state.steps += n_steps
             state.time += n_steps * dt
             self._check(st, state, e0, e_scale, state.steps, dt)
-            if until_rest:
-                if st[kn.STAT_VMAX] < p.rest_speed:
-                    rest_acc = 0 if rest_acc < 0 else rest_acc + n_steps * tick
-                    if rest_acc >= self.rest_steps * tps:
-                        at_rest = True
-                else:
-                    rest_acc = -1
+            if quiet(st[kn.STAT_NFAST], st[kn.STAT_KE], m.n_grains, total_mass, p.rest_speed,
+                     p.rest_fraction):
+                rest_acc = 0 if rest_acc < 0 else rest_acc + n_steps * tick
+                if until_rest and rest_acc >= self.rest_steps * tps:
+                    at_rest = True
+            else:
+                rest_acc = -1
             if callback is not None and done_t % cb_t == 0:
                 callback(state, done_t // tps, state.time)
             if at_rest:
                 break
+        state.rest_clock = rest_acc * self.dt / tps if rest_acc >= 0 else -1.0
         if at_rest:
             stop = "rest"
         elif limit_n is not None and done_n >= limit_n:
@@ -786,9 +819,10 @@ class Solver:
         return report
 
     # ------------------------------------------------------------------ queries
-    def _detect(self, state: State) -> tuple[ContactState, np.ndarray]:
+    def _detect(self, state: State) -> tuple[ContactState, np.ndarray, wp.array, wp.array]:
         """Contacts of ``state`` as they are now, on scratch buffers (no effect on the run):
-        the scratch ContactState and the float64 work counters of one force evaluation."""
+        the scratch ContactState, the float64 work counters of one force evaluation, and its
+        contact forces and torques (static: dt = 0, no tangential history)."""
         m = self.model
         scratch = State(
             m,
@@ -808,17 +842,28 @@ class Solver:
         overlap = wp.zeros(n, dtype=F, device=dev)
         counters = wp.zeros(kn.N_COUNTERS, dtype=wp.float64, device=dev)
         self._launch_forces(scratch, cs, 0.0, force, torque, overlap, counters, self._scratch_touching)
-        return cs, counters.numpy().copy()
+        return cs, counters.numpy().copy(), force, torque
+
+    def contact_forces(self, state: State) -> tuple[np.ndarray, np.ndarray]:
+        """Contact forces (n, 2) N/m and torques (n,) N m/m on each grain in ``state`` now (grain
+        and wall contacts; normal springs and dashpots at the state's velocities, no tangential
+        spring history), float64 copies. No effect on a run."""
+        _, _, force, torque = self._detect(state)
+        return force.numpy().astype(np.float64).reshape(-1, 2), torque.numpy().astype(np.float64)
 
     def contact_pairs(self, state: State) -> np.ndarray:
         """(m, 2) int64: distinct grain pairs (i < j) whose shapes overlap in ``state`` now."""
-        cs, _ = self._detect(state)
+        cs = self._detect(state)[0]
         b = cs.active
         k = cs.n_pairs
         flags = cs.h_flags[b].numpy()[:k]
         sel = flags != 0
         pairs = np.stack([cs.pair_i[b].numpy()[:k][sel], cs.pair_j[b].numpy()[:k][sel]], axis=1)
         return pairs.astype(np.int64)
+
+    def elastic_energy(self, state: State) -> float:
+        """Elastic energy of the normal springs of ``state``'s contacts now, J per m depth."""
+        return float(self._detect(state)[1][kn.COUNT_ELASTIC])
 
     def energy(self, state: State) -> dict[str, float]:
         """Energies of ``state``, J per m depth: ``kinetic`` (translation + rotation),
@@ -829,6 +874,5 @@ class Solver:
         v2 = np.sum(snap["velocities"] ** 2, axis=1)
         ke = 0.5 * float(np.sum(m.masses * v2 + m.inertias * snap["omegas"] ** 2))
         pe = float(np.sum(m.masses * m.params.gravity * snap["positions"][:, 1]))
-        _, counters = self._detect(state)
-        el = float(counters[kn.COUNT_ELASTIC])
+        el = self.elastic_energy(state)
         return {"kinetic": ke, "potential": pe, "elastic": el, "total": ke + pe + el}

@@ -181,6 +181,9 @@ class State:
     - ``sleep``: `SleepState` (which grains sleep; per-grain arrays, see there), shared likewise.
       Call ``state.sleep.wake_all()`` after writing poses or velocities of sleeping grains.
     - ``time``: float, s, simulated time; ``steps``: int, steps taken (host-side bookkeeping).
+    - ``rest_clock``: float, s, how long the packing has met the rest rule without a break (-1:
+      not now), carried from one `Solver.run` to the next so that a run continues where the last
+      one stopped.
     """
 
     def __init__(
@@ -207,6 +210,7 @@ class State:
         self.sleep = sleep if sleep is not None else SleepState(model)
         self.time = 0.0
         self.steps = 0
+        self.rest_clock = -1.0
 
     @classmethod
     def from_numpy(cls, model, positions, angles=None, velocities=None, omegas=None) -> State:
@@ -273,6 +277,7 @@ class State:
         )
         s.time = self.time
         s.steps = self.steps
+        s.rest_clock = self.rest_clock
         return s
 
     def assign(self, other: State) -> None:
@@ -286,6 +291,7 @@ class State:
         self.sleep = other.sleep
         self.time = other.time
         self.steps = other.steps
+        self.rest_clock = other.rest_clock
 
     def sleeping(self) -> np.ndarray:
         """(n,) bool: which grains sleep now (all False unless the material lets grains sleep)."""
