@@ -142,13 +142,15 @@ def test_rca_invariant_under_rotation_translation_scale(shape):
         assert d["n_corners"] == base["n_corners"]
 
 
-@pytest.mark.parametrize("seed", [15, 16, 17, 18])
+@pytest.mark.parametrize("seed", [16, 17, 18, 19])
 @pytest.mark.parametrize("n", [150, 333, 1000, 2000])
 def test_rca_invariant_under_vertex_resampling(seed, n):
     # The same smooth outline (the spline through 12 GA-like points) sampled at other vertex
     # counts, starting elsewhere. R is a mean over discretely detected corners, so an outline with
     # a marginal corner (a curvature minimum just 20 points from another, or rho just at r_max)
-    # can gain or lose it under resampling and jump; these outlines have none.
+    # can gain or lose it under resampling and jump; these outlines have none (seed 15, used before
+    # roundness was measured on the smoothed spline, has one under it: a corner appears at 333
+    # vertices and R jumps by 0.03, so it was replaced by 19).
     cp = ga_like_control_points(1, seed, sigma=1.5, k=12)[0]
     base = describe(Grain.from_polygon(periodic_spline(cp, 500)))
     v = np.roll(periodic_spline(cp, n), n // 7, axis=0)
