@@ -11,7 +11,7 @@ Both engines start from the *same* gas state: `warpgrain.sim.scenes.pluviation` 
 velocities and spins from that warpgrain state. Both get the same polygon:
 
 - ``convex`` (default): the library grain at (R, C, A) = (0.5, 1.0, 0.4), realisation 0, of
-  ``data/library/rca.sqlite`` (area 6 m^2), replaced by its convex hull decimated to
+  ``benchmarks/scenes/convex.csv`` (area 6 m^2; see speed_vs_error.scene_grain), replaced by its convex hull decimated to
   ``--vertices`` hull vertices (a subset of hull vertices, so still convex; pymunk's Poly must be
   convex), rebuilt as a warpgrain `Grain` and scaled back to 6 m^2;
 - ``disk``: a pymunk Circle of area 6 m^2 against ``disk_grain(1.0).scaled_to_area(6.0)``.
@@ -79,7 +79,6 @@ from typing import Any
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-LIBRARY = ROOT / "data" / "library" / "rca.sqlite"
 CONVEX_POINT = (0.5, 1.0, 0.4)
 """(R, C, A) grid point of the convex elongated grain."""
 GRAIN_AREA = 6.0
@@ -91,15 +90,14 @@ WALL_RADIUS = 1.0
 
 
 # ================================================================== shapes
-def library_grain(point: tuple[float, float, float] = CONVEX_POINT, realisation: int = 0):
-    """The shape library's grain at grid ``point`` (R, C, A), ``realisation``, area 6 m^2."""
-    from warpgrain.clone.library import load_library, record_to_grain
-    from warpgrain.errors import UserError
+def library_grain():
+    """The library's convex elongated grain at grid point `CONVEX_POINT`, realisation 0, area
+    6 m^2, as pinned for the benchmarks in ``benchmarks/scenes/convex.csv`` (see
+    `speed_vs_error.scene_grain`: a library rebuild must not change a benchmark's scene)."""
+    from warpgrain.shape.grain import Grain, read_polygon_csv
 
-    for rec in load_library(LIBRARY):
-        if rec.realisation == realisation and np.allclose(rec.target, point, atol=1e-6):
-            return record_to_grain(rec, area=GRAIN_AREA)
-    raise UserError(f"{LIBRARY} has no converged grain at {point}, realisation {realisation}")
+    grain = Grain.from_polygon(read_polygon_csv(str(ROOT / "benchmarks" / "scenes" / "convex.csv")))
+    return grain.scaled_to_area(GRAIN_AREA)
 
 
 def decimated_hull(vertices: np.ndarray, n_vertices: int) -> np.ndarray:

@@ -116,24 +116,20 @@ SETTINGS: dict[str, Setting] = {
 
 # ============================================================================ scenes
 def scene_grain(scene: str, n_nodes: int = 100, ls_cells: float = 40.0) -> Any:
-    """The reference grain of ``scene`` (area 6 m^2) at the given resolution."""
-    from warpgrain.shape.grain import Grain
+    """The reference grain of ``scene`` (area 6 m^2) at the given resolution.
+
+    The two library grains are pinned as polygons in ``benchmarks/scenes/`` (the 500-point outlines
+    of realisation 0 at their grid points, taken from data/library/rca.sqlite at eb11aba), so that a
+    rebuild of the library (issue 15 re-measured R and dropped grains whose new R misses their
+    target) never changes the benchmark's scenes under its committed results."""
+    from warpgrain.shape.grain import Grain, read_polygon_csv
     from warpgrain.sim.scenes import disk_grain
 
     if scene == "disk":
         grain = disk_grain(1.0).scaled_to_area(GRAIN_AREA)
     elif scene in LIBRARY_GRAINS:
-        from warpgrain.clone.library import load_library, record_to_grain
-
-        target = LIBRARY_GRAINS[scene]
-        records = [
-            r
-            for r in load_library(HERE.parent / "data" / "library" / "rca.sqlite")
-            if r.realisation == 0 and np.allclose(r.target, target)
-        ]
-        if not records:
-            raise SystemExit(f"no converged realisation 0 at {target} in data/library/rca.sqlite")
-        grain = record_to_grain(records[0], area=GRAIN_AREA)
+        grain = Grain.from_polygon(read_polygon_csv(str(HERE / "scenes" / f"{scene}.csv")),
+                                   meta={"target": list(LIBRARY_GRAINS[scene]), "realisation": 0})
     else:
         raise SystemExit(f"unknown scene {scene!r}; choose from {', '.join(SCENES)}")
     grain = Grain.from_polygon(grain.vertices, meta=dict(grain.meta))

@@ -1,20 +1,28 @@
 """Z against stiffness: is the coordination number's drop at k = 1e11 real, or contact detection?
 
-    python benchmarks/z_vs_stiffness.py > benchmarks/results/z_vs_stiffness.jsonl
+    python benchmarks/z_vs_stiffness.py > benchmarks/results/z_vs_stiffness_polygon.jsonl
+
+(benchmarks/results/z_vs_stiffness.jsonl holds the run before issue 13, when the narrowphase
+sampled the bilinear level set at the nodes only; z_vs_stiffness_polygon.jsonl the run after it,
+with exact polygon distances near the surface and contacts found between nodes.)
 
 150 disks (area 6 m^2, 100 nodes) poured into a 24 m wide box with the paper's material at
 k = 1e11, 1e10 and 1e9 (seeds 0 and 1), to rest; Z in a 16 m RVE counted two ways: from the
-solver's contacts (nodes inside the other grain's level set: what `measure_packing` uses
-everywhere here) and from the exact polygons (pairs closer than a gap tol,
-`warpgrain.measure.packing.contacts_by_gap`). One JSON line per pour. About 8 CPU minutes.
+solver's contacts (pairs that exchange a force: what `measure_packing` uses everywhere here) and
+from the exact polygons (pairs closer than a gap tol, `warpgrain.measure.packing.contacts_by_gap`,
+including the engine's own `Solver.contact_tolerance`). One JSON line per pour. About 8 CPU minutes.
 """
 
 import json
+import sys
+from pathlib import Path
 
-from warpgrain.measure.packing import contacts_by_gap, measure_packing
-from warpgrain.measure.run import _walls_of
+from warpgrain.measure.packing import box_walls, contacts_by_gap, measure_packing
 from warpgrain.sim import Box, Solver, get_preset
 from warpgrain.sim.scenes import disk_grain, pluviation
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from speed_vs_error import _code_version  # noqa: E402
 
 g = disk_grain(1.0).scaled_to_area(6.0)
 for seed in (0, 1):
@@ -25,7 +33,7 @@ for seed in (0, 1):
         rep = solver.run(state, t_max=40.0)
         snap = state.numpy()
         pairs = solver.contact_pairs(state)
-        walls = _walls_of(model)
+        walls = box_walls(model.box.width)
         m = measure_packing([g], snap["positions"], snap["angles"], pairs, rve_diameter=16.0, walls=walls)
         row = {
             "seed": seed,
@@ -35,10 +43,13 @@ for seed in (0, 1):
             "at_rest": rep.at_rest,
             "steps": rep.steps,
             "center": list(map(float, m.rve_center)),
+            "contact_tolerance": solver.contact_tolerance,
+            "code": _code_version(),
         }
-        for tol in (1e-6, 1e-5, 1e-4, 1e-3, 1e-2):
+        for tol in (solver.contact_tolerance, 1e-6, 1e-5, 1e-4, 1e-3, 1e-2):
             gp = contacts_by_gap([g], snap["positions"], snap["angles"], tol)
-            row[f"Z_gap{tol:g}"] = measure_packing(
+            key = "Z_gap_tol" if tol == solver.contact_tolerance else f"Z_gap{tol:g}"
+            row[key] = measure_packing(
                 [g], snap["positions"], snap["angles"], gp, rve_diameter=16.0, walls=walls
             ).Z
         print(json.dumps(row), flush=True)

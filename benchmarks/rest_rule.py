@@ -1,0 +1,157 @@
+"""Is "at rest" at rest? Pour to the rest rule, measure, pour 5 s more, measure again (issue 13).
+
+For each scene of the speed-vs-error benchmark (900 grains: disks, the convex library grain, the
+non-convex library grain) and seed: pour from the paper's gas with a preset until the solver's rest
+rule (`warpgrain.sim.solver.quiet`, held for `Material.rest_time`) stops it, measure phi and Z in
+the 50 m RVE, continue the same state for 5 s of simulated time with the rest rule off, and measure
+again. DESIGN.md asks |dphi| < 0.002 and |dZ| < 0.02.
+
+    python benchmarks/rest_rule.py run [--scenes disk,convex,nonconvex] [--seeds 0] [--preset fast]
+    python benchmarks/rest_rule.py report
+
+Resumable: one JSON per (scene, preset, seed) under benchmarks/results/rest_rule/runs/; `report`
+writes benchmarks/results/rest_rule/summary.md. Runs as many processes as --workers (default 2).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+from typing import Any
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+
+from speed_vs_error import SCENES, _code_version, machine, scene_grain, write_json_atomic  # noqa: E402
+
+RESULTS = HERE / "results" / "rest_rule"
+EXTRA_TIME = 5.0
+"""s of simulated time poured after the rest rule fired."""
+PHI_TOL = 0.002
+Z_TOL = 0.02
+
+
+def measure(model: Any, solver: Any, state: Any, grain: Any) -> dict[str, float]:
+    import numpy as np
+
+    from warpgrain.measure.packing import box_walls, measure_packing
+
+    snap = state.numpy()
+    m = measure_packing(grain, snap["positions"], snap["angles"], solver.contact_pairs(state),
+                        np.zeros(model.n_grains, dtype=np.int64), rve_diameter=50.0,
+                        walls=box_walls(model.box.width), gap_tol=solver.contact_tolerance).as_dict()
+    speed = np.hypot(*snap["velocities"].T) + np.abs(snap["omegas"]) * model.radii
+    keys = ("phi", "phi_clipped", "Z", "Z_no_rattlers", "Z_geometric", "rattlers", "n_in_rve")
+    out = {k: m[k] for k in keys if k in m}
+    out["max_speed"] = float(speed.max())
+    out["grains_above_rest_speed"] = int(np.count_nonzero(speed > model.params.rest_speed))
+    return out
+
+
+def run_one(task: dict[str, Any]) -> dict[str, Any]:
+    import warp as wp
+
+    from warpgrain.sim import Solver, get_preset
+    from warpgrain.sim.scenes import pluviation
+
+    wp.config.quiet = True
+    grain = scene_grain(task["scene"])
+    model, state = pluviation([grain], 900, seed=int(task["seed"]), params=get_preset(task["preset"]))
+    solver = Solver(model)
+    c0 = time.process_time()
+    report = solver.run(state, t_max=float(task["t_max"]), until_rest=True)
+    cpu = time.process_time() - c0
+    at_rest = measure(model, solver, state, grain)
+    later = solver.run(state, t_max=EXTRA_TIME, until_rest=False)
+    after = measure(model, solver, state, grain)
+    return {
+        **task,
+        "at_rest": bool(report.at_rest),
+        "rest_time_s": float(report.sim_time_s),
+        "steps": int(report.steps),
+        "cpu_s": cpu,
+        "extra_time_s": float(later.sim_time_s),
+        "rest": at_rest,
+        "after": after,
+        "dphi": after["phi"] - at_rest["phi"],
+        "dZ": after["Z"] - at_rest["Z"],
+        "machine": machine(),
+        "code": _code_version(),
+        "date": time.strftime("%Y-%m-%d %H:%M:%S"),
+    }
+
+
+def cmd_run(args: argparse.Namespace) -> None:
+    scenes = args.scenes.split(",")
+    unknown = set(scenes) - set(SCENES)
+    if unknown:
+        raise SystemExit(f"unknown scenes {sorted(unknown)}; choose from {', '.join(SCENES)}")
+    seeds = [int(s) for s in args.seeds.split(",")]
+    tasks = []
+    for scene in scenes:
+        for seed in seeds:
+            path = RESULTS / "runs" / f"{scene}__{args.preset}__s{seed}.json"
+            if not path.exists():
+                tasks.append({"scene": scene, "preset": args.preset, "seed": seed, "t_max": args.t_max,
+                              "path": str(path)})
+    print(f"{len(tasks)} pours to run ({len(scenes) * len(seeds) - len(tasks)} done)", flush=True)
+    with ProcessPoolExecutor(max_workers=args.workers) as pool:
+        futures = {pool.submit(run_one, t): t for t in tasks}
+        for f in as_completed(futures):
+            rec = f.result()
+            path = Path(rec.pop("path"))
+            path.parent.mkdir(parents=True, exist_ok=True)
+            write_json_atomic(path, rec)
+            print(f"{rec['scene']} s{rec['seed']}: rest {rec['at_rest']} at {rec['rest_time_s']:.1f} s, "
+                  f"dphi {rec['dphi']:+.4f}, dZ {rec['dZ']:+.3f}", flush=True)
+
+
+def cmd_report(_: argparse.Namespace) -> None:
+    runs = [json.loads(p.read_text()) for p in sorted((RESULTS / "runs").glob("*.json"))]
+    lines = [
+        "# Rest rule: phi and Z at rest and 5 s later",
+        "",
+        f"`python benchmarks/rest_rule.py run` then `report`; 900 grains, 50 m RVE; tolerance |dphi| < "
+        f"{PHI_TOL}, |dZ| < {Z_TOL} (DESIGN.md). One row per pour (file under runs/).",
+        "",
+        "| scene | preset | seed | at rest | rest at (s) | CPU (s) | phi | phi +5 s | dphi | Z | Z +5 s | dZ "
+        "| grains > rest speed at rest | ok | code |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in runs:
+        ok = abs(r["dphi"]) < PHI_TOL and abs(r["dZ"]) < Z_TOL
+        lines.append(
+            f"| {r['scene']} | {r['preset']} | {r['seed']} | {r['at_rest']} | {r['rest_time_s']:.1f} | "
+            f"{r['cpu_s']:.0f} | {r['rest']['phi']:.4f} | {r['after']['phi']:.4f} | {r['dphi']:+.4f} | "
+            f"{r['rest']['Z']:.3f} | {r['after']['Z']:.3f} | {r['dZ']:+.3f} | "
+            f"{r['rest']['grains_above_rest_speed']} | {'yes' if ok else 'NO'} | {r['code']} |"
+        )
+    if runs:
+        lines += ["", f"Machine: {runs[0]['machine']}, Warp device cpu, one process per pour."]
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    (RESULTS / "summary.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("run", help="pour, measure at rest and 5 s later (resumable)")
+    r.add_argument("--scenes", default=",".join(SCENES))
+    r.add_argument("--seeds", default="0")
+    r.add_argument("--preset", default="fast")
+    r.add_argument("--t-max", type=float, default=60.0)
+    r.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
+    r.set_defaults(func=cmd_run)
+    sub.add_parser("report", help="write results/rest_rule/summary.md").set_defaults(func=cmd_report)
+    args = ap.parse_args(argv)
+    args.func(args)
+
+
+if __name__ == "__main__":
+    main()
