@@ -10,8 +10,9 @@ Both engines start from the *same* gas state: `warpgrain.sim.scenes.pluviation` 
 20 m/s, seed ``--seed``) is built once, and the pymunk bodies take their positions, angles,
 velocities and spins from that warpgrain state. Both get the same polygon:
 
-- ``convex`` (default): the library grain at (R, C, A) = (0.5, 1.0, 0.4), realisation 0, of
-  ``benchmarks/scenes/convex.csv`` (area 6 m^2; see speed_vs_error.scene_grain), replaced by its convex hull decimated to
+- ``convex`` (default): the library grain at (R, C, A) = (0.5, 1.0, 0.4), realisation 0, as
+  pinned in ``benchmarks/scenes/convex.csv`` (area 6 m^2; see speed_vs_error.scene_grain),
+  replaced by its convex hull decimated to
   ``--vertices`` hull vertices (a subset of hull vertices, so still convex; pymunk's Poly must be
   convex), rebuilt as a warpgrain `Grain` and scaled back to 6 m^2;
 - ``disk``: a pymunk Circle of area 6 m^2 against ``disk_grain(1.0).scaled_to_area(6.0)``.
