@@ -172,6 +172,11 @@ def run(argv: list[str] | None = None) -> dict[str, Any]:
     out = args.out or os.path.join(
         "runs", "optimize", f"search_{objective}" if args.mode == "search" else "grid"
     )
+    from warpgrain.paths import check_output_dir, check_output_file
+
+    check_output_dir(out)  # before the VAE and the pools start: a folder it cannot write wastes the run
+    if args.store:
+        check_output_file(args.store, "--store")
     if args.stand_in:
         evaluator: Any = FunctionEvaluator()
     else:

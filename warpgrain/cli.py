@@ -15,6 +15,7 @@ import typer
 
 from warpgrain import __version__
 from warpgrain.errors import UserError
+from warpgrain.paths import check_output_dir, check_output_file
 
 app = typer.Typer(
     name="warpgrain",
@@ -99,10 +100,9 @@ def clone_cmd(
     from warpgrain.clone import CloneParams, clone
     from warpgrain.shape import write_polygon_csv
 
+    check_output_file(out)  # before the GA: a path it cannot write would waste the run
     params = CloneParams(grain_area=area, max_generations=max_generations)
     grain, report = clone((R, C, A), seed=seed, params=params)
-    if out.parent and not out.parent.exists():
-        raise UserError(f"output folder does not exist: {out.parent}")
     write_polygon_csv(str(out), grain.vertices)
     print_json({**report.to_dict(), "area": grain.area, "out": str(out)})
 
@@ -224,6 +224,7 @@ def plot_gallery_cmd(
     from warpgrain.plots import plot_gallery
 
     require_file(library, "library")
+    check_output_file(out, parents=True)  # plot_gallery creates missing folders
     records = load_library(library, include_failed=True)  # failed rows mark the holes
     if realisation >= 0:
         records = [r for r in records if r.realisation == realisation]
@@ -297,6 +298,7 @@ def pluviate(
     from warpgrain.measure.run import check_t_max, run_repeats, write_json_atomic
     from warpgrain.measure.scene import plan_scene
 
+    check_output_dir(out)  # first: a folder it cannot write would waste the whole pour
     if n < 1:
         raise UserError(f"--n must be at least 1 grain, got {n}")
     if repeats < 1:
@@ -310,12 +312,20 @@ def pluviate(
 
     get_preset(preset)  # unknown preset: a clear error before any work
     shapes = load_shapes(shape, library, rca, area)
+    created = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
     record_path = out / "packing.rrd" if record else None
-    result = run_repeats(
-        shapes, n, preset, seed, repeats, device, Box(*box_wh) if box_wh else None, record_path, progress,
-        workers=workers or None, t_max=t_max, rve_diameter=rve_diameter, record_interval=record_every,
-    )
+    try:
+        result = run_repeats(
+            shapes, n, preset, seed, repeats, device, Box(*box_wh) if box_wh else None, record_path,
+            progress, workers=workers or None, t_max=t_max, rve_diameter=rve_diameter,
+            record_interval=record_every,
+        )
+    except BaseException:
+        # A run refused or stopped before writing anything must not leave an empty folder behind.
+        if created and out.is_dir() and not any(out.iterdir()):
+            out.rmdir()
+        raise
     result["shapes"] = [str(p) for p in shape] if shape else {"library": str(library), "rca": rca}
     result["area"] = area if area else None
     write_json_atomic(out / "result.json", result)
@@ -360,6 +370,7 @@ def study_rve_cmd(
     from warpgrain.measure.studies import study_rve
     from warpgrain.sim import get_preset
 
+    check_output_dir(out)
     get_preset(preset)
     files = list(shape) or _default_study_shape()
     shapes = load_shapes(files, area=area)
@@ -402,6 +413,7 @@ def study_ellipses_cmd(
     from warpgrain.measure.studies import study_ellipses
     from warpgrain.sim import get_preset
 
+    check_output_dir(out)
     get_preset(preset)
     parts = [p for p in aspects.split(",") if p.strip()]
     values = parse_floats(aspects, len(parts), "--a")
@@ -453,6 +465,9 @@ def vae_train(
     """Train the shape VAE (resumable: rerun the same command after a kill); print a JSON summary."""
     from warpgrain.vae.train import TrainConfig, train
 
+    check_output_dir(out)
+    if export is not None:
+        check_output_file(export, "--export", parents=True)  # the copy creates missing folders
     config = TrainConfig(sources=list(data), width=width, epochs=epochs, batch_size=batch_size, lr=lr,
                          beta=beta, kl_warmup=kl_warmup, held_out=held_out, seed=seed, flip_augment=flip,
                          threads=threads or None, progress=progress)
@@ -499,6 +514,8 @@ def vae_decode(
     from warpgrain.shape.grain import write_polygon_csv
     from warpgrain.vae.latent import subspace_point
 
+    if out is not None:
+        check_output_file(out)
     vae = _load_vae(weights)
     if z is not None:
         try:
@@ -544,6 +561,7 @@ def plot_latent_grid_cmd(
     from warpgrain.plots import plot_latent_grid
     from warpgrain.vae.latent import s_grid, s_grid_points
 
+    check_output_file(out, parents=True)  # the figure writer creates missing folders
     vae = _load_vae(weights)
     grid = s_grid(step, bound)
     res = vae.decode_many(s_grid_points(step, bound, vae.latent_dim))
@@ -679,6 +697,7 @@ def sweep_export(
     suffix = out.suffix.lower()
     if suffix not in (".csv", ".parquet"):
         raise UserError(f"--out must end in .csv or .parquet, got {out.name!r}")
+    check_output_file(out)
     with ResultStore(store, kind=kind, readonly=True) as st:
         if not averaged:
             path = st.to_csv(out) if suffix == ".csv" else st.to_parquet(out)
@@ -731,6 +750,7 @@ def plot_rca(
     from warpgrain.sweep.store import ResultStore
 
     require_file(store, "results store")
+    check_output_file(out, parents=True)  # the figure writer creates missing folders
     with ResultStore(store, kind="rca", readonly=True) as st:
         points = aggregate(st.rows(), sweep=sweep)
         if not points:

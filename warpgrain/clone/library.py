@@ -93,6 +93,8 @@ GRID_A = tuple(round(0.2 + 0.1 * i, 1) for i in range(9))
 TRAINING_RANGES = {"R": (0.2, 1.0), "C": (0.7, 1.0), "A": (0.2, 1.0)}
 """Sampling box of the VAE training set: the grid's box."""
 
+_SQLITE_HEADER = b"SQLite format 3\x00"
+
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 CREATE TABLE IF NOT EXISTS grains (
@@ -233,20 +235,91 @@ def _run_task_args(args: tuple) -> dict[str, Any]:
 
 # ============================================================================ the store
 class LibraryStore:
-    """An open library file: meta, finished tasks, and atomic one-row-per-task inserts."""
+    """An open library file: meta, finished tasks, and atomic one-row-per-task inserts.
 
-    def __init__(self, path: str | os.PathLike, create: bool = False) -> None:
+    Readers (``create=False``, the default) get a read-only connection: a library is never written
+    by looking at it, and a foreign or corrupt file is refused with a `UserError` before anything
+    could touch it (no schema, no commit, no -journal/-wal/-shm files). Writers are the builder
+    (``create=True``: the file may be absent or empty) and ``verify --fix`` (``readonly=False``);
+    an existing non-empty file is validated read-only first, so they refuse foreign files unchanged
+    too.
+    """
+
+    def __init__(self, path: str | os.PathLike, create: bool = False, readonly: bool | None = None) -> None:
         self.path = Path(path)
+        self.readonly = (not create) if readonly is None else bool(readonly)
+        if create and self.readonly:
+            raise ValueError("a library cannot be created read-only")
+        if self.path.is_dir():
+            raise UserError(f"{self.path} is a directory, not a library file; pass a file path")
         if not create and not self.path.is_file():
             raise UserError(f"library not found: {self.path} (build one with `warpgrain library build`)")
+        if not create or (self.path.is_file() and self.path.stat().st_size > 0):
+            # A builder resuming a file killed between its schema and its meta finds an empty meta
+            # table: its own file, so only readers insist on the format entry.
+            ro = self._open_validated(require_format=self.readonly)
+            if self.readonly:
+                self.db = ro
+                return
+            ro.close()
         if create:
             self.path.parent.mkdir(parents=True, exist_ok=True)
         self.db = sqlite3.connect(str(self.path), timeout=60.0)
         try:
             self.db.executescript(_SCHEMA)
         except sqlite3.DatabaseError as err:
+            self.db.close()
             raise UserError(f"{self.path} is not a warpgrain library ({err})") from None
         self.db.commit()
+
+    def _refuse(self, reason: str) -> UserError:
+        return UserError(f"{self.path} is not a warpgrain library ({reason}); it was not modified")
+
+    def _open_validated(self, require_format: bool) -> sqlite3.Connection:
+        """A read-only connection to the file after checking it is a library (else `UserError`)."""
+        # Plain reads first: SQLite itself is only let near files that look like ours.
+        try:
+            with open(self.path, "rb") as fh:
+                header = fh.read(100)
+        except OSError as err:
+            raise UserError(f"cannot read library {self.path}: {err.strerror or err}") from None
+        if not header:
+            raise self._refuse("the file is empty")
+        if not header.startswith(_SQLITE_HEADER):
+            raise self._refuse("not an SQLite database")
+        if len(header) < 100:
+            raise self._refuse("truncated SQLite file")
+        if header[18] == 2 or header[19] == 2:
+            # Opening a WAL-mode database, even read-only, creates -wal and -shm files next to it;
+            # libraries are never WAL (the builder keeps SQLite's default rollback journal).
+            raise self._refuse("an SQLite database in WAL mode, which libraries never use")
+        try:
+            conn = sqlite3.connect(f"{self.path.resolve().as_uri()}?mode=ro", uri=True, timeout=60.0)
+        except sqlite3.DatabaseError as err:
+            raise self._refuse(f"cannot open it: {err}") from None
+        try:
+            tables = {name for (name,) in conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+            if not {"meta", "grains"} <= tables:
+                raise self._refuse("no meta and grains tables")
+            row = conn.execute("SELECT value FROM meta WHERE key = 'format'").fetchone()
+            fmt = None if row is None else json.loads(row[0])
+            if fmt is None and require_format:
+                raise self._refuse("no format entry in its meta table")
+            if fmt is not None and fmt != FORMAT:
+                raise self._refuse(f"format {fmt!r}")
+        except (sqlite3.DatabaseError, ValueError) as err:
+            conn.close()
+            if isinstance(err, UserError):
+                raise
+            journal = self.path.with_name(self.path.name + "-journal")
+            if journal.exists():
+                # A build killed mid-commit leaves a hot journal that only a writer may roll back.
+                raise UserError(
+                    f"{self.path} has an unfinished write of a killed build ({journal.name}); rerun that "
+                    f"`warpgrain library build` command to complete it, then read the library ({err})"
+                ) from None
+            raise self._refuse(f"corrupt or foreign SQLite file: {err}") from None
+        return conn
 
     def close(self) -> None:
         """Close the database."""
@@ -561,8 +634,6 @@ def load_library(path: str | os.PathLike, include_failed: bool = False) -> list[
     ``include_failed`` (then also "failed" and "skipped" rows)."""
     with LibraryStore(path) as store:
         meta = store.meta
-        if meta.get("format") != FORMAT:
-            raise UserError(f"{path} is not a warpgrain library")
         n_spline = int(meta.get("params", {}).get("n_spline", CloneParams().n_spline))
         store.db.row_factory = sqlite3.Row
         where = "" if include_failed else "WHERE status = 'converged'"
@@ -596,10 +667,8 @@ def verify_library(path: str | os.PathLike, fix: bool = False) -> dict[str, Any]
     """
     from warpgrain.clone.ga import grain_costs
 
-    with LibraryStore(path) as store:
+    with LibraryStore(path, readonly=not fix) as store:
         meta = store.meta
-        if meta.get("format") != FORMAT:
-            raise UserError(f"{path} is not a warpgrain library")
         params = CloneParams.from_dict(meta["params"])
         store.db.row_factory = sqlite3.Row
         rows = store.db.execute("SELECT * FROM grains WHERE control_points IS NOT NULL").fetchall()

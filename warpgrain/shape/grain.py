@@ -338,14 +338,12 @@ def read_polygon_csv(path: str) -> np.ndarray:
 
 def write_polygon_csv(path: str, vertices: np.ndarray) -> None:
     """Write vertices (V, 2) as a polygon file (counter-clockwise, not closed), atomically."""
-    import os
+    from warpgrain.paths import atomic_path
 
     v = np.asarray(vertices, dtype=np.float64)
     if polygon_area(v) < 0:
         v = v[::-1]
-    tmp = f"{path}.tmp{os.getpid()}"
-    with open(tmp, "w") as f:
+    with atomic_path(path) as tmp, open(tmp, "w") as f:
         f.write("x,y\n")
         for x, y in v:
             f.write(f"{x:.10g},{y:.10g}\n")
-    os.replace(tmp, path)
