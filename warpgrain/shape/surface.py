@@ -88,19 +88,24 @@ def cyclic_cover(indices: np.ndarray, n: int) -> tuple[int, int]:
 
 
 def cell_edge_ranges(
-    vertices: np.ndarray, ls: LevelSet, band: float
+    vertices: np.ndarray, ls: LevelSet, band: float, subdivide: int = 1
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Candidate edges of every level-set cell whose centre lies within ``band`` m of the surface.
+    """Candidate edges of every cell (of the level set's grid, each cell split into ``subdivide``^2)
+    whose centre lies within ``band`` m of the surface.
 
-    Returns ``start`` and ``count`` (ny, nx) int32 in the level set's node layout (cell (i, j) has
-    node (i, j) as its lower-left corner; the last row and column are unused): the edges
+    Returns ``start`` and ``count``, int32 arrays of shape (s (ny - 1) + 1, s (nx - 1) + 1) for
+    s = ``subdivide``, in the node layout of that finer grid (same origin, spacing h / s; cell (i, j)
+    has node (i, j) as its lower-left corner; the last row and column are unused): the edges
     start .. start + count - 1 (mod V; edge e joins vertex e to vertex e + 1) contain the edge
-    nearest to any point of the cell. Cells farther from the surface have count 0.
+    nearest to any point of the cell. Cells farther from the surface have count 0. Finer cells give
+    shorter lists (the bound is |phi(centre)| + 2 x the cell's half-diagonal).
     """
     v = np.asarray(vertices, dtype=np.float64)
     V = len(v)
-    ny, nx = ls.values.shape
-    h = ls.spacing
+    ny0, nx0 = ls.values.shape
+    sub = int(subdivide)
+    ny, nx = sub * (ny0 - 1) + 1, sub * (nx0 - 1) + 1
+    h = ls.spacing / sub
     start = np.zeros((ny, nx), dtype=np.int32)
     count = np.zeros((ny, nx), dtype=np.int32)
     jj, ii = np.meshgrid(np.arange(ny - 1), np.arange(nx - 1), indexing="ij")

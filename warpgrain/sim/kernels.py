@@ -67,6 +67,10 @@ NPF = 15
 # ... and int fields
 PI_CNT, PI_FIRST, PI_LAST, PI_BEST = range(4)
 NPI = 4
+EDGE_SUB = 4
+"""The candidate-edge lists of the exact distance live on a grid EDGE_SUB x finer than the level
+set: a cell's list holds every edge within |phi(centre)| + 2 x its half-diagonal, so finer cells
+mean shorter lists (~3x fewer segment tests at 4 than at 1 for the 720-gon disk)."""
 NOT_SEEN = -1.0e30
 """PF_BEST of a patch before any node was seen (float32-representable)."""
 
@@ -137,8 +141,10 @@ def _structs(dtype: str) -> SimpleNamespace:
         t_poly_count: wp.array(dtype=wp.int32)  # (T,) polygon vertices (= edges) of the type
         poly_v: wp.array(dtype=V2)  # (P,) m, polygon vertices, local frame, counter-clockwise
         poly_vn: wp.array(dtype=V2)  # (P,) unit outward pseudonormals at the vertices
-        ls_e_start: wp.array(dtype=wp.int32)  # (L,) first candidate edge of the cell (iy, ix), per type
-        ls_e_count: wp.array(dtype=wp.int32)  # (L,) candidate edges of the cell; 0 far from the surface
+        t_e_start: wp.array(dtype=wp.int32)  # (T,) offset of the type's candidate-edge grid in ls_e_*
+        t_e_nx: wp.array(dtype=wp.int32)  # (T,) nodes per row of that grid (EDGE_SUB x finer than ls)
+        ls_e_start: wp.array(dtype=wp.int32)  # (E,) first candidate edge of each fine cell, per type
+        ls_e_count: wp.array(dtype=wp.int32)  # (E,) candidate edges of the cell; 0 far from the surface
 
     @wp.struct
     class Grains:
@@ -799,9 +805,16 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool, sleeping: bool 
         return rr * pf[p, s, PF_DMAX], rr, g, h, c, xd
 
     @wp.func
-    def surface_exact(geo: Geometry, tb: int, cell: int, q: V2, phi_b: F, g_b: V2):
-        """Exact signed distance of q (b's local frame) to b's polygon and its outward gradient, from
-        the cell's candidate edges (`warpgrain.shape.surface`); the bilinear values far from it."""
+    def surface_exact(geo: Geometry, tb: int, q: V2, phi_b: F, g_b: V2):
+        """Exact signed distance of q (b's local frame, inside b's level-set grid) to b's polygon and
+        its outward gradient, from the candidate edges of q's fine cell (`warpgrain.shape.surface`);
+        the bilinear values (phi_b, g_b) far from the surface."""
+        org = geo.t_ls_origin[tb]
+        inv_h = geo.t_ls_inv_h[tb] * F(EDGE_SUB)
+        ex = geo.t_e_nx[tb]
+        ix = wp.min(int((q[0] - org[0]) * inv_h), ex - 2)
+        iy = int((q[1] - org[1]) * inv_h)
+        cell = geo.t_e_start[tb] + iy * ex + ix
         cnt = geo.ls_e_count[cell]
         if cnt == 0:
             return phi_b, g_b
@@ -877,7 +890,7 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool, sleeping: bool 
         a1 = v01 + (v11 - v01) * fx
         phi = a0 + (a1 - a0) * fy
         g = V2(((v10 - v00) * (ONE - fy) + (v11 - v01) * fy) * inv_h, (a1 - a0) * inv_h)
-        return surface_exact(geo, tb, b0, q, phi, g)
+        return surface_exact(geo, tb, q, phi, g)
 
     @wp.func
     def node_depth(geo: Geometry, tb: int, k: int, cr: F, sr: F, o: V2, ca: F, sa: F, cb: F, sb: F, sgn: F):
@@ -1081,7 +1094,8 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool, sleeping: bool 
             node0 = geo.t_node_start[ta]
             c0 = geo.t_chunk_start[ta]
             band = geo.t_band[ta]
-            screen = band + geo.t_ls_err[tb]
+            ls_err = geo.t_ls_err[tb]
+            screen = band + ls_err
             cur = int(-1)  # noqa: UP018 - a Warp dynamic variable, not a constant
             last_k = int(-1000)  # noqa: UP018 - a Warp dynamic variable, not a constant
             for ch in range(c0, c0 + geo.t_chunk_count[ta]):
@@ -1114,11 +1128,11 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool, sleeping: bool 
                     phi = a0 + (a1 - a0) * fy
                     if phi >= screen:
                         continue
-                    # near the surface: the exact distance to b's polygon and its normal
                     gb = V2(((v10 - v00) * (ONE - fy) + (v11 - v01) * fy) * inv_h, (a1 - a0) * inv_h)
-                    phi, gb = surface_exact(geo, tb, b0, q, phi, gb)
-                    if phi >= band:
-                        continue
+                    if phi < ls_err:
+                        # it may be inside: the exact distance to b's polygon and its normal (a
+                        # candidate farther out only needs to be ranked: the bilinear value does)
+                        phi, gb = surface_exact(geo, tb, q, phi, gb)
                     kl = k - node0
                     if cur < 0 or kl - last_k > GAP:  # noqa: SIM102
                         if cur < NP - 1:

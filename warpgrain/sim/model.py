@@ -25,11 +25,12 @@ if hasattr(wp, "LOG_WARNING"):
     wp.config.log_level = wp.LOG_WARNING  # Warp >= 1.12: no "module loaded" chatter
 _wp_ready = False
 
-CANDIDATE_BAND = 1.0 / 8.0
+CANDIDATE_BAND = 1.0 / 16.0
 """A node nearer than this fraction of its node spacing to another grain's surface is a contact
-candidate: the penetration along a boundary near a contact is a parabola whose vertex lies within
-half a node spacing h of the nearest node, so it is at most (h/2)^2 / (2 R) above that node's value
-for surfaces of relative radius of curvature R; h/8 covers every R >= h (see `kernels.pt_refine`)."""
+candidate: the penetration along a boundary near a smooth contact peaks within half a node spacing
+h of the nearest node, at most (h/2)^2 / (2 R) above that node's value for surfaces of relative
+radius of curvature R; h/16 covers every R >= 2 h, about the sharpest contact the five-node
+refinement takes for smooth (see `kernels.pt_refine`; sharper ones are corners, left to the nodes)."""
 LS_ERR_SAFETY = 1.5
 """Factor on the sampled bound of the bilinear level-set error used to screen nodes (the bound is
 a maximum over a sub-grid, so the true maximum can be a little larger)."""
@@ -216,6 +217,9 @@ class Model:
         nodes, weights, c_center, c_radius, c_begin, c_end, ls_values = [], [], [], [], [], [], []
         poly_start, poly_count, poly_v, poly_vn, e_start, e_count, ls_err = [], [], [], [], [], [], []
         sagitta: list[float] = []
+        e_off: list[int] = []
+        e_nx: list[int] = []
+        e_tot = 0
         bands = np.array([CANDIDATE_BAND * g.perimeter / len(g.nodes) for g in self.grain_types])
         band_max = float(bands.max())
         self.type_mass = np.zeros(len(self.grain_types))
@@ -253,7 +257,10 @@ class Model:
             r = max(g.bounding_radius, float(np.max(np.hypot(*pts.T)))) + max(0.25 * ls.spacing, band_max)
             verts = np.asarray(g.vertices, dtype=np.float64)
             err = LS_ERR_SAFETY * bilinear_error_bound(verts, ls, 2.0 * band_max) + 1e-7 * ls.spacing
-            e0, ec = cell_edge_ranges(verts, ls, band_max + 2.0 * err + ls.spacing)
+            e0, ec = cell_edge_ranges(verts, ls, band_max + 2.0 * err + ls.spacing, subdivide=kn.EDGE_SUB)
+            e_off.append(e_tot)
+            e_nx.append(e0.shape[1])
+            e_tot += e0.size
             poly_start.append(p_off)
             poly_count.append(len(verts))
             poly_v.append(verts)
@@ -317,6 +324,8 @@ class Model:
         geo.t_poly_count = i32(poly_count)
         geo.poly_v = v2(np.concatenate(poly_v))
         geo.poly_vn = v2(np.concatenate(poly_vn))
+        geo.t_e_start = i32(e_off)
+        geo.t_e_nx = i32(e_nx)
         geo.ls_e_start = i32(np.concatenate(e_start))
         geo.ls_e_count = i32(np.concatenate(e_count))
         self.type_ls_error: np.ndarray = np.asarray(ls_err)
