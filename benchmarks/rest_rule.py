@@ -60,6 +60,7 @@ def run_one(task: dict[str, Any]) -> dict[str, Any]:
     from warpgrain.sim.scenes import pluviation
 
     wp.config.quiet = True
+    code = _code_version()  # the tree the engine was imported from (at the start of the pour)
     grain = scene_grain(task["scene"])
     model, state = pluviation([grain], 900, seed=int(task["seed"]), params=get_preset(task["preset"]))
     solver = Solver(model)
@@ -81,7 +82,7 @@ def run_one(task: dict[str, Any]) -> dict[str, Any]:
         "dphi": after["phi"] - at_rest["phi"],
         "dZ": after["Z"] - at_rest["Z"],
         "machine": machine(),
-        "code": _code_version(),
+        "code": code,
         "date": time.strftime("%Y-%m-%d %H:%M:%S"),
     }
 
