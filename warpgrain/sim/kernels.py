@@ -48,7 +48,7 @@ NS = 2 * NP
 GAP = 2
 """Penetrating nodes at most this many indices apart belong to the same patch."""
 VERTEX_WEIGHT = 10.0
-"""Boundary share of a patch's parabola vertex (`pt_refine`) in units of its node's: the vertex is
+"""Boundary share of a patch's refined deepest point (`pt_refine`) in units of its node's: it is
 the best estimate of a curved contact's depth, and with this weight the nodes beside it (up to
 ~5 % shallower) pull the patch's Lehmer-mean depth below it by < 0.5 % (they would by ~3 % at
 weight 1, making the spring stiffen with depth and shifting the restitution)."""
@@ -643,7 +643,8 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool, sleeping: bool 
 
     @wp.func
     def pt_sums(pf: wp.array3d(dtype=F), p: int, s: int, w: F, d: F, r: V2, nw: V2, rn: F):
-        """Add (w > 0) or remove (w < 0) a node of depth d <= dmax to the patch's power sums."""
+        """Add a node of boundary share w, depth d <= dmax, position r, normal nw and lever rn (the
+        gradient of d with respect to a rotation) to the patch's power sums."""
         u = d / pf[p, s, PF_DMAX]
         um, uq = upow(u)
         wq = w * uq

@@ -144,7 +144,13 @@ class Model:
       ``t_ls_ny`` (T,) int32; ``t_ls_origin`` (T,) vec2 m; ``t_ls_inv_h`` (T,) 1/m. Flat:
       ``node_pos`` (N,) vec2 m and ``node_w`` (N,) m (boundary share) in the local frame;
       ``chunk_center`` (C,) vec2 m, ``chunk_radius`` (C,) m, ``chunk_begin``/``chunk_end`` (C,)
-      int32 node ranges; ``ls`` (L,) m, every type's level set row-major.
+      int32 node ranges; ``ls`` (L,) m, every type's level set row-major. Near-surface exact
+      distance (`warpgrain.shape.surface`): ``t_band`` (T,) m (candidate band of the type's nodes),
+      ``t_ls_err`` (T,) m (bound on the bilinear error near the surface), ``t_poly_start``,
+      ``t_poly_count`` (T,) int32, ``poly_v`` (P,) vec2 m (polygon, counter-clockwise, local frame),
+      ``poly_vn`` (P,) vec2 (vertex pseudonormals), ``t_e_start``, ``t_e_nx`` (T,) int32 and
+      ``ls_e_start``, ``ls_e_count`` (E,) int32 (candidate-edge ranges per cell of a grid
+      `kernels.EDGE_SUB` x finer than the level set).
     - ``grains`` (kernels.Grains): ``type`` (n,) int32, ``mass`` (n,) kg, ``inv_mass`` (n,) 1/kg,
       ``inertia`` (n,) kg m^2, ``inv_inertia`` (n,) 1/(kg m^2), ``radius`` (n,) m, ``d_eq`` (n,) m.
       Masses are per unit depth: density * area, density * polar moment of area.
