@@ -121,11 +121,11 @@ def cmd_report(_: argparse.Namespace) -> None:
         f"{PHI_TOL}, |dZ| < {Z_TOL} (DESIGN.md). One row per pour (file under runs/).",
         "",
         "| scene | preset | seed | at rest | rest at (s) | CPU (s) | phi | phi +5 s | dphi | Z | Z +5 s | dZ "
-        "| grains > rest speed at rest | ok | code |",
+        "| grains > rest speed at the stop | ok (at rest and within both) | code |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in runs:
-        ok = abs(r["dphi"]) < PHI_TOL and abs(r["dZ"]) < Z_TOL
+        ok = r["at_rest"] and abs(r["dphi"]) < PHI_TOL and abs(r["dZ"]) < Z_TOL
         lines.append(
             f"| {r['scene']} | {r['preset']} | {r['seed']} | {r['at_rest']} | {r['rest_time_s']:.1f} | "
             f"{r['cpu_s']:.0f} | {r['rest']['phi']:.4f} | {r['after']['phi']:.4f} | {r['dphi']:+.4f} | "
