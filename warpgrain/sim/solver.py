@@ -822,7 +822,8 @@ class Solver:
     def _detect(self, state: State) -> tuple[ContactState, np.ndarray, wp.array, wp.array]:
         """Contacts of ``state`` as they are now, on scratch buffers (no effect on the run):
         the scratch ContactState, the float64 work counters of one force evaluation, and its
-        contact forces and torques (static: dt = 0, no tangential history)."""
+        contact forces and torques (dt = 0: no tangential spring history; the dashpots act at the
+        state's velocities)."""
         m = self.model
         scratch = State(
             m,
