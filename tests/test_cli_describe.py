@@ -14,21 +14,11 @@ import sys
 from pathlib import Path
 
 import pytest
-
-from warpgrain.cli import main
+from cli_helpers import run_cli
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "data" / "examples"
 
 
-def run_cli(monkeypatch, capsys, *args: str) -> tuple[int, str, str]:
-    monkeypatch.setattr(sys, "argv", ["warpgrain", *args])
-    code = 0
-    try:
-        main()
-    except SystemExit as e:
-        code = int(e.code or 0)
-    out, err = capsys.readouterr()
-    return code, out, err
 
 
 @pytest.mark.parametrize(

@@ -10,13 +10,12 @@ from __future__ import annotations
 
 import os
 import sqlite3
-import sys
 from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+from cli_helpers import run_cli
 
-from warpgrain.cli import main
 from warpgrain.clone.ga import CloneParams
 from warpgrain.clone.library import (
     FORMAT,
@@ -85,13 +84,7 @@ def _snapshot(*folders: Path) -> dict[str, bytes]:
 
 
 def _run_cli(monkeypatch, capsys, *args: str) -> tuple[int, str]:
-    monkeypatch.setattr(sys, "argv", ["warpgrain", *args])
-    code = 0
-    try:
-        main()
-    except SystemExit as e:
-        code = int(e.code or 0)
-    _, err = capsys.readouterr()
+    code, _, err = run_cli(monkeypatch, capsys, *args)
     return code, err
 
 
