@@ -14,8 +14,9 @@ import math
 
 import numpy as np
 import pytest
+import shapely
 
-from warpgrain.measure.packing import contact_degree, contacts_by_gap
+from warpgrain.measure.packing import contact_degree, contacts_by_gap, placed_outlines
 from warpgrain.shape.grain import Grain
 from warpgrain.shape.levelset import polygon_signed_distance
 from warpgrain.shape.surface import cell_edge_ranges, exact_phi, vertex_pseudonormals
@@ -187,8 +188,11 @@ def test_quiet_lets_a_rattler_rock_but_not_a_crowd_or_an_energetic_grain():
 
 @pytest.fixture(scope="module")
 def settled_pile():
-    """40 disks poured with "fast" and settled; poses, angles and the shape."""
-    g = disk_grain(R6)
+    """40 disks poured with "fast" and settled; poses, angles and the shape. 4096-gons: the engine
+    follows a smooth curve through the nodes, which strays from a polygon's facets by their sagitta
+    (1.3e-5 m for the default 720-gon, comparable with the static overlaps at k = 1e11, 4e-7 m
+    here), so a 720-gon pile holds pairs that one view calls touching and the other not."""
+    g = disk_grain(R6, n_vertices=4096)
     model, state = pluviation([g], 40, box=Box(12.0, 80.0), seed=2, params="fast", per_row=2)
     report = Solver(model).run(state, t_max=40.0)
     assert report.at_rest
@@ -238,10 +242,20 @@ def test_engine_contacts_are_the_polygons_contacts_at_the_papers_stiffness(settl
     assert solver.run(state, t_max=8.0).at_rest
     snap = state.numpy()
     engine = contact_degree(solver.contact_pairs(state), len(pos))
-    gap_pairs = contacts_by_gap(g, snap["positions"], snap["angles"], solver.contact_tolerance)
+    tol = solver.contact_tolerance
+    gap_pairs = contacts_by_gap(g, snap["positions"], snap["angles"], tol)
     geometric = contact_degree(gap_pairs, len(pos))
     assert engine.mean() > 2.0  # a real packing, not a gas
     assert abs(engine.mean() - geometric.mean()) <= 0.05 + 1e-12
+    # and pair by pair: the engine touches only where the polygons are within the tolerance, and
+    # wherever they overlap by more than it (both shrunk by tol / 2 still meet)
+    engine_set = {tuple(q) for q in solver.contact_pairs(state).tolist()}
+    assert engine_set <= {tuple(q) for q in gap_pairs.tolist()}
+    outlines = placed_outlines([g], snap["positions"], snap["angles"], np.zeros(len(pos), int))
+    shrunk = [shapely.Polygon(v).buffer(-0.5 * tol) for v in outlines]
+    deep = {(i, j) for i, j in gap_pairs.tolist() if shrunk[i].intersects(shrunk[j])}
+    assert len(deep) > 0.8 * len(gap_pairs)
+    assert deep <= engine_set
 
 
 def test_wall_contact_is_seen_between_nodes():

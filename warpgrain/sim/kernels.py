@@ -56,6 +56,14 @@ CURVED = 1.0e-4
 """A patch is refined only where the penetration's second difference is below -CURVED * h (h the
 node spacing): radii of relative curvature below ~1e4 h; flatter faces, whose second differences
 are rounding noise, keep their nodes' mean."""
+LENS_NODES = 1.0
+"""A refined point carries its full weight while the contact's lens (where the quartic is above zero)
+is at most this many node spacings wide on either side of its deepest point, and none from twice
+that: a wider lens is sampled by its nodes, and there the deepest point would slide fast with the
+configuration (t* = -p1 / p2 for a small relative curvature p2: two conformal surfaces, a convex bump
+in a concave pocket), so its depth's curvature ~ depth / p2 would stiffen the contact without bound
+and ring at the time step (a rocking grain that never rests). Below it the added stiffness is at
+most ~k_n (LENS_NODES h_node)^2 / 2 per unit rotation: far below the contact's own."""
 LEHMER_Q = 12
 """Order of the Lehmer mean that defines a patch's depth (see the `warpgrain.sim` docstring);
 `upow` hard-codes it."""
@@ -709,12 +717,18 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool, sleeping: bool 
         must be at least half the central one, which must be below -CURVED h. A corner (of either
         grain) makes a kink, whose second differences vanish away from it; a polynomial through a
         kink would overshoot the true depth by up to an eighth of the node spacing, so there the
-        nodes stand as they are (as they do on flat faces)."""
+        nodes stand as they are (as they do on flat faces). Nor where the lens is wider than
+        ~2 ``LENS_NODES`` node spacings (see there): its nodes sample it."""
         c = e1m + e1p
         c_in = e2m - F(2.0) * e1m
         c_out = e2p - F(2.0) * e1p
         if not (c < -F(CURVED) * h and c_in <= HALF * c and c_out <= HALF * c):
             return
+        # The point's weight ramps from 0 at these thresholds to 1 inside them (and at the lens
+        # width below), so that the contact's depth, its potential, is continuous where refinement
+        # switches on or off: a jump there pumps energy into a grain that rocks across it.
+        lam = wp.min(wp.clamp(-c / (F(CURVED) * h) - ONE, ZERO, ONE),
+                     wp.clamp(F(4.0) * wp.min(c_in, c_out) / c - F(2.0), ZERO, ONE))
         # derivatives at the node of the quartic through the five samples (t in node spacings)
         p1 = (e2m - F(8.0) * e1m + F(8.0) * e1p - e2p) / F(12.0)
         p2 = (-e2m + F(16.0) * e1m + F(16.0) * e1p - e2p) / F(12.0)
@@ -729,8 +743,13 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool, sleeping: bool 
             if f2 < ZERO:
                 t = wp.clamp(t - f1 / f2, -HALF, HALF)
         ds = d0 + t * (p1 + t * (HALF * p2 + t * (p3 / F(6.0) + t * p4 / F(24.0))))
-        if ds <= wp.max(d0, ZERO):
+        base = wp.max(d0, ZERO)
+        if ds <= base or p2 >= ZERO:
             return  # no deeper point between the nodes (or Newton left the maximum)
+        half_width = wp.sqrt(F(2.0) * ds / (-p2))  # of the lens, in node spacings
+        lam = lam * wp.clamp(F(2.0) - half_width / F(LENS_NODES), ZERO, ONE)
+        if lam <= ZERO:
+            return
         # five-point Lagrange weights at t
         a2 = t + F(2.0)
         a1 = t + ONE
@@ -745,9 +764,10 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool, sleeping: bool 
         r = r2m * l2m + r1m * l1m + r0 * l0 + r1p * l1p + r2p * l2p
         rn = (l2m * cross(r2m, n2m) + l1m * cross(r1m, n1m) + l0 * cross(r0, n0) + l1p * cross(r1p, n1p)
               + l2p * cross(r2p, n2p))
+        ds = base + lam * (ds - base)
         pn[p, s, PI_CNT] = pn[p, s, PI_CNT] + 1
         pt_deepen(pf, p, s, ds, r)
-        pt_sums(pf, p, s, F(VERTEX_WEIGHT) * w, ds, r, g, rn)
+        pt_sums(pf, p, s, lam * F(VERTEX_WEIGHT) * w, ds, r, g, rn)
 
     @wp.func
     def pt_shift(pf: wp.array3d(dtype=F), p: int, s: int, dlt: V2):
