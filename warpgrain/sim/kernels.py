@@ -56,14 +56,12 @@ CURVED = 1.0e-4
 """A patch is refined only where the penetration's second difference is below -CURVED * h (h the
 node spacing): radii of relative curvature below ~1e4 h; flatter faces, whose second differences
 are rounding noise, keep their nodes' mean."""
-LENS_NODES = 1.0
-"""A refined point carries its full weight while the contact's lens (where the quartic is above zero)
-is at most this many node spacings wide on either side of its deepest point, and none from twice
-that: a wider lens is sampled by its nodes, and there the deepest point would slide fast with the
-configuration (t* = -p1 / p2 for a small relative curvature p2: two conformal surfaces, a convex bump
-in a concave pocket), so its depth's curvature ~ depth / p2 would stiffen the contact without bound
-and ring at the time step (a rocking grain that never rests). Below it the added stiffness is at
-most ~k_n (LENS_NODES h_node)^2 / 2 per unit rotation: far below the contact's own."""
+GAIN_MAX = 1.5
+"""A refined point carries its full weight while its depth exceeds its node's by at most GAIN_MAX
+times |p2| / 8 (p2: the quartic's second derivative at the node, in node spacings), and none from
+twice that. A smooth maximum within half a node spacing of its node gains at most |p2| / 8 over it;
+a larger gain is a quartic bent by a profile it does not fit (a wavy non-convex face), whose
+maximum is not a depth."""
 LEHMER_Q = 12
 """Order of the Lehmer mean that defines a patch's depth (see the `warpgrain.sim` docstring);
 `upow` hard-codes it."""
@@ -684,6 +682,21 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool, sleeping: bool 
         pn[p, s, PI_LAST] = kl
 
     @wp.func
+    def patch_starts(pn: wp.array3d(dtype=wp.int32), p: int, s: int, cur: int, kl: int, last_k: int,
+                     last_in: int, inside: bool):
+        """Does candidate node kl start a new patch? After a gap of more than GAP nodes without
+        candidates, and where a penetrating node follows the patch's last penetrating one after
+        more than GAP nodes that are not (two contacts joined by near-misses are two patches: one
+        refined deepest point each)."""
+        if cur < 0:
+            return True
+        if kl - last_k > GAP:
+            return True
+        if inside and pn[p, s, PI_CNT] > 0 and kl - last_in > GAP:  # noqa: SIM103 - Warp evaluates both sides of "and"
+            return True
+        return False
+
+    @wp.func
     def pt_seen(pf: wp.array3d(dtype=F), pn: wp.array3d(dtype=wp.int32), p: int, s: int, kl: int, d: F):
         """Note a candidate node (d = -phi, may be <= 0): the patch remembers the one nearest contact."""
         if d > pf[p, s, PF_BEST]:
@@ -717,8 +730,8 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool, sleeping: bool 
         must be at least half the central one, which must be below -CURVED h. A corner (of either
         grain) makes a kink, whose second differences vanish away from it; a polynomial through a
         kink would overshoot the true depth by up to an eighth of the node spacing, so there the
-        nodes stand as they are (as they do on flat faces). Nor where the lens is wider than
-        ~2 ``LENS_NODES`` node spacings (see there): its nodes sample it."""
+        nodes stand as they are (as they do on flat faces). Nor where the quartic's maximum gains
+        more over the node than a smooth maximum can (``GAIN_MAX``)."""
         c = e1m + e1p
         c_in = e2m - F(2.0) * e1m
         c_out = e2p - F(2.0) * e1p
@@ -746,8 +759,8 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool, sleeping: bool 
         base = wp.max(d0, ZERO)
         if ds <= base or p2 >= ZERO:
             return  # no deeper point between the nodes (or Newton left the maximum)
-        half_width = wp.sqrt(F(2.0) * ds / (-p2))  # of the lens, in node spacings
-        lam = lam * wp.clamp(F(2.0) - half_width / F(LENS_NODES), ZERO, ONE)
+        gain = (ds - d0) / (-p2 * F(0.125))
+        lam = lam * wp.clamp(F(2.0) - gain / F(GAIN_MAX), ZERO, ONE)
         if lam <= ZERO:
             return
         # five-point Lagrange weights at t
@@ -1119,6 +1132,7 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool, sleeping: bool 
             screen = band + ls_err
             cur = int(-1)  # noqa: UP018 - a Warp dynamic variable, not a constant
             last_k = int(-1000)  # noqa: UP018 - a Warp dynamic variable, not a constant
+            last_in = int(-1000)  # noqa: UP018 - a Warp dynamic variable, not a constant
             for ch in range(c0, c0 + geo.t_chunk_count[ta]):
                 qc = rot(cr, sr, geo.chunk_center[ch]) + o
                 lim = rb + geo.chunk_radius[ch]
@@ -1150,18 +1164,23 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool, sleeping: bool 
                     if phi >= screen:
                         continue
                     gb = V2(((v10 - v00) * (ONE - fy) + (v11 - v01) * fy) * inv_h, (a1 - a0) * inv_h)
-                    if phi < ls_err:
-                        # it may be inside: the exact distance to b's polygon and its normal (a
-                        # candidate farther out only needs to be ranked: the bilinear value does)
-                        phi, gb = surface_exact(geo, tb, q, phi, gb)
+                    # Exact distance and normal of every node the screen lets through, and candidates
+                    # by the exact distance: ranked by the bilinear value (off by up to ls_err, 8 mm
+                    # near a non-convex grain's tips), near-misses joined two contacts into one
+                    # patch, and the patch counted as one or two contacts as the views' deepest
+                    # nodes moved (a jump in the pair's energy that kept a pile ringing).
+                    phi, gb = surface_exact(geo, tb, q, phi, gb)
+                    if phi >= band:
+                        continue
                     kl = k - node0
-                    if cur < 0 or kl - last_k > GAP:  # noqa: SIM102
+                    if patch_starts(pn, p, base + cur, cur, kl, last_k, last_in, phi < ZERO):  # noqa: SIM102
                         if cur < NP - 1:
                             cur += 1
                             pt_init(pf, pn, p, base + cur, kl)
                     last_k = kl
                     pt_seen(pf, pn, p, base + cur, kl, -phi)
                     if phi < ZERO:
+                        last_in = kl
                         # b's normal, b's frame -> world, as the force on i
                         nw = rot(cb, sb, gb) * sgn
                         pt_add(pf, pn, p, base + cur, kl, geo.node_w[k], -phi, rot(ca, sa, pk), nw)
@@ -1358,6 +1377,7 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool, sleeping: bool 
                 continue
             cur = int(-1)  # noqa: UP018 - a Warp dynamic variable, not a constant
             last_k = int(-1000)  # noqa: UP018 - a Warp dynamic variable, not a constant
+            last_in = int(-1000)  # noqa: UP018 - a Warp dynamic variable, not a constant
             for ch in range(c0, c1):
                 xc = x + rot(c, s, geo.chunk_center[ch])
                 if wp.dot(xc, nw) >= geo.chunk_radius[ch] + band:
@@ -1369,13 +1389,14 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool, sleeping: bool 
                     if phi >= band:
                         continue
                     kl = k - node0
-                    if cur < 0 or kl - last_k > GAP:  # noqa: SIM102
+                    if patch_starts(pn, i, cur, cur, kl, last_k, last_in, phi < ZERO):  # noqa: SIM102
                         if cur < NP - 1:
                             cur += 1
                             pt_init(pf, pn, i, cur, kl)
                     last_k = kl
                     pt_seen(pf, pn, i, cur, kl, -phi)
                     if phi < ZERO:
+                        last_in = kl
                         pt_add(pf, pn, i, cur, kl, geo.node_w[k], -phi, r, nw)
             pt_close(pf, pn, i, 0, cur + 1, n_nodes, h_node)
             for sp in range(cur + 1):
