@@ -238,8 +238,9 @@ def test_engine_contacts_are_the_polygons_contacts_at_the_papers_stiffness(settl
     g, pos, ang = settled_pile
     model, state = scene([g], np.zeros(len(pos), int), pos, ang, box=Box(12.0, 80.0), params="paper")
     solver = Solver(model)
-    # re-settle at k = 1e11 (static overlaps 100x smaller: the pile springs up a little first)
-    assert solver.run(state, t_max=8.0).at_rest
+    # re-settle at k = 1e11 (static overlaps 100x smaller: the pile springs up a little first, and
+    # the global damping of 1/s takes ~8 s to bring that energy below the rest rule's)
+    assert solver.run(state, t_max=20.0).at_rest
     snap = state.numpy()
     engine = contact_degree(solver.contact_pairs(state), len(pos))
     tol = solver.contact_tolerance

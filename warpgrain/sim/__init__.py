@@ -67,7 +67,12 @@ the penetrations of its five nodes nearest the contact, with the Lagrange-interp
 position and lever arm (envelope theorem), added to the patch as one more node of 10x its boundary
 share (`kernels.pt_refine`); nodes within the candidate band but not yet inside start a patch, so a
 contact between nodes is seen. Where the penetration is not smooth (a corner of either grain: its
-second differences vanish beside the kink) or flat, the nodes stand as before. Measured: two area-6
+second differences vanish beside the kink) or flat, the nodes stand as before. The contact potential
+is continuous (a jump pumps energy into a grain rocking across it, and the pile never rests): the
+candidate band is tested on the exact distance, a patch is split where penetrating nodes follow
+more than `kernels.GAP` that are not, and the refined point's weight ramps to zero at each of its
+tests (smoothness, `kernels.GAIN_MAX`, a second hump of the patch as deep: `kernels.FAR`);
+tests/test_sim_continuity.py. Measured: two area-6
 disks (4096-gon) pressed together by 1e-5 m push with k_n times the polygons' overlap to within
 `Solver.contact_tolerance`; a frictionless head-on pair at random orientations is deflected and
 spun by < 0.1 % of the impact speed (it was up to 5-6 %); tests/test_sim_fidelity.py.

@@ -68,15 +68,18 @@ LEHMER_Q = 12
 
 # patch scratch rows: float fields ...
 (PF_PX, PF_PY, PF_DMAX, PF_EXT, PF_SQ, PF_SQ1, PF_AX, PF_AY, PF_MX, PF_MY, PF_BQ, PF_BM, PF_DX,
- PF_DY, PF_BEST) = range(15)
-NPF = 15
+ PF_DY, PF_BEST, PF_SECOND) = range(16)
+NPF = 16
 # ... and int fields
-PI_CNT, PI_FIRST, PI_LAST, PI_BEST = range(4)
-NPI = 4
+PI_CNT, PI_FIRST, PI_LAST, PI_BEST, PI_SECOND = range(5)
+NPI = 5
 EDGE_SUB = 4
 """The candidate-edge lists of the exact distance live on a grid EDGE_SUB x finer than the level
 set: a cell's list holds every edge within |phi(centre)| + 2 x its half-diagonal, so finer cells
 mean shorter lists (~3x fewer segment tests at 4 than at 1 for the 720-gon disk)."""
+FAR = 3
+"""Nodes at least this many indices from a patch's nearest-to-contact node lie beyond its refinement
+stencil (two on either side): the deepest of them is another hump's, if the patch has two."""
 NOT_SEEN = -1.0e30
 """PF_BEST of a patch before any node was seen (float32-representable)."""
 
@@ -623,10 +626,12 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool, sleeping: bool 
         for f in range(NPF):
             pf[p, s, f] = ZERO
         pf[p, s, PF_BEST] = F(NOT_SEEN)
+        pf[p, s, PF_SECOND] = F(NOT_SEEN)
         pn[p, s, PI_CNT] = 0
         pn[p, s, PI_FIRST] = kl
         pn[p, s, PI_LAST] = kl
         pn[p, s, PI_BEST] = kl
+        pn[p, s, PI_SECOND] = kl
 
     @wp.func
     def pt_rescale(pf: wp.array3d(dtype=F), p: int, s: int, new_max: F):
@@ -698,10 +703,20 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool, sleeping: bool 
 
     @wp.func
     def pt_seen(pf: wp.array3d(dtype=F), pn: wp.array3d(dtype=wp.int32), p: int, s: int, kl: int, d: F):
-        """Note a candidate node (d = -phi, may be <= 0): the patch remembers the one nearest contact."""
+        """Note a candidate node (d = -phi, may be <= 0): the patch remembers the one nearest contact
+        (BEST) and the deepest at least FAR nodes from it (SECOND: another hump of the same patch
+        where the nearest may move to; nodes come in increasing order)."""
         if d > pf[p, s, PF_BEST]:
+            if kl - pn[p, s, PI_SECOND] < FAR:
+                pf[p, s, PF_SECOND] = F(NOT_SEEN)  # the old SECOND is too near the new BEST
+            if kl - pn[p, s, PI_BEST] >= FAR and pf[p, s, PF_BEST] > pf[p, s, PF_SECOND]:
+                pf[p, s, PF_SECOND] = pf[p, s, PF_BEST]
+                pn[p, s, PI_SECOND] = pn[p, s, PI_BEST]
             pf[p, s, PF_BEST] = d
             pn[p, s, PI_BEST] = kl
+        elif kl - pn[p, s, PI_BEST] >= FAR and d > pf[p, s, PF_SECOND]:
+            pf[p, s, PF_SECOND] = d
+            pn[p, s, PI_SECOND] = kl
         pn[p, s, PI_LAST] = kl
 
     @wp.func
@@ -742,6 +757,9 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool, sleeping: bool 
         # switches on or off: a jump there pumps energy into a grain that rocks across it.
         lam = wp.min(wp.clamp(-c / (F(CURVED) * h) - ONE, ZERO, ONE),
                      wp.clamp(F(4.0) * wp.min(c_in, c_out) / c - F(2.0), ZERO, ONE))
+        # and to 0 where another hump of the patch is nearly as deep: the nearest node may jump there
+        lead = d0 - pf[p, s, PF_SECOND]
+        lam = wp.min(lam, wp.clamp(lead / (-c) - ONE, ZERO, ONE))
         # derivatives at the node of the quartic through the five samples (t in node spacings)
         p1 = (e2m - F(8.0) * e1m + F(8.0) * e1p - e2p) / F(12.0)
         p2 = (-e2m + F(16.0) * e1m + F(16.0) * e1p - e2p) / F(12.0)
@@ -794,6 +812,10 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool, sleeping: bool 
 
     @wp.func
     def pt_merge(pf: wp.array3d(dtype=F), pn: wp.array3d(dtype=wp.int32), p: int, dst: int, src: int):
+        # SECOND of the union: either SECOND, or the lower of the two bests (the pieces of a run
+        # split at node 0 may be less than FAR apart: then refinement is only weaker there)
+        pf[p, dst, PF_SECOND] = wp.max(wp.max(pf[p, dst, PF_SECOND], pf[p, src, PF_SECOND]),
+                                       wp.min(pf[p, dst, PF_BEST], pf[p, src, PF_BEST]))
         if pf[p, src, PF_BEST] > pf[p, dst, PF_BEST]:
             pf[p, dst, PF_BEST] = pf[p, src, PF_BEST]
             pn[p, dst, PI_BEST] = pn[p, src, PI_BEST]
@@ -804,7 +826,7 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool, sleeping: bool 
         pt_rescale(pf, p, dst, m)
         pt_rescale(pf, p, src, m)
         for f in range(NPF):
-            if f != PF_DMAX and f != PF_EXT and f != PF_DX and f != PF_DY and f != PF_BEST:
+            if f != PF_DMAX and f != PF_EXT and f != PF_DX and f != PF_DY and f != PF_BEST and f != PF_SECOND:
                 pf[p, dst, f] = pf[p, dst, f] + pf[p, src, f]
         pf[p, dst, PF_EXT] = wp.max(pf[p, dst, PF_EXT], pf[p, src, PF_EXT])
         pn[p, dst, PI_CNT] = pn[p, dst, PI_CNT] + pn[p, src, PI_CNT]
