@@ -12,11 +12,9 @@ import os
 import numpy as np
 import pytest
 
-pytest.importorskip("warpgrain.measure.run", reason="warpgrain.measure.run (run_pluviation) is not built yet")
-
-from optimize.objective import PackingEvaluator  # noqa: E402
-from optimize.search import SearchConfig, run_search  # noqa: E402
-from warpgrain.shape.grain import Grain, ShapeError, read_polygon_csv  # noqa: E402
+from optimize.objective import PackingEvaluator
+from optimize.search import SearchConfig, run_search
+from warpgrain.shape.grain import Grain, ShapeError, read_polygon_csv
 
 # 24 grains in a 12 m wide box (scene_for(24)), at most 4 s of simulated time: seconds per pour.
 TINY = {"n": 24, "preset": "fast", "t_max": 4.0}

@@ -269,5 +269,7 @@ def test_repeats_average_and_spread(shape_csv, tmp_path) -> None:
     res = json.loads((out / "result.json").read_text())
     assert [r["seed"] for r in res["repeats"]] == [0, 1]
     assert res["phi"] == pytest.approx(np.mean([r["phi"] for r in res["repeats"]]))
-    assert res["Z_std"] >= 0 and "phi_std" in res
+    # sample standard deviations (ddof 1) of the repeats, as result.json documents them
+    for key in ("phi", "Z"):
+        assert res[f"{key}_std"] == pytest.approx(np.std([r[key] for r in res["repeats"]], ddof=1), abs=1e-12)
     assert not (out / "packing.rrd").exists()

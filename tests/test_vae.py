@@ -151,8 +151,12 @@ def test_tiny_training_lowers_loss_and_writes_run(tiny_run):
     for f in ("checkpoint.pt", "loss.png", "vae.pt", "summary.json", "dataset.npz"):
         assert (out / f).exists(), f
     assert summary["finished"] and summary["n_held_out"] == 16 and summary["n_train"] == 80
-    assert summary["s_grid_total"] == 121 and 0 <= summary["s_grid_valid"] <= 121
     vae = load_pretrained(out / "vae.pt")
+    # the S-grid count, decoded again from the saved model: valid decodes + the broken ones listed
+    again = vae.decode_many(s_grid_points(latent_dim=vae.latent_dim))
+    assert summary["s_grid_total"] == len(again) == 121
+    assert summary["s_grid_valid"] == sum(d.valid for d in again)
+    assert summary["s_grid_valid"] + len(summary["s_grid_broken"]) == 121
     assert vae.meta["config"]["width"] == 0.125 and vae.latent_dim == 20
     assert vae.meta["held_out_iou_mean"] == pytest.approx(summary["held_out_iou_mean"])
     # A finished run is not retrained: the same call returns the stored summary.
