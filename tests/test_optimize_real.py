@@ -51,8 +51,11 @@ def test_real_search_tiny_scenes_writes_result_and_one_rrd_per_packing(tmp_path,
     valid = [e for e in res["history"] if e["valid"]]
     assert valid, res["history"]
     for e in valid:
-        assert 0.0 < e["phi"] < 1.0 and np.isfinite(e["Z"]) and e["Z"] >= 0.0
         assert e["rrd"] and os.path.getsize(e["rrd"]) > 0  # one recording per simulated packing
+    # what the search stored for a point is that point's pour: a fresh evaluator, same seed, same
+    # numbers (a mix-up of points, of phi and Z, or of seeds would show)
+    again = PackingEvaluator(**TINY)(np.array(valid[-1]["z"]))  # type: ignore[arg-type]
+    assert (again["phi"], again["Z"]) == (valid[-1]["phi"], valid[-1]["Z"])
     assert len(os.listdir(tmp_path / "packings")) == len(valid)
     best = read_polygon_csv(str(tmp_path / "best_grain.csv"))
     assert best.shape[1] == 2 and len(best) >= 3

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import shapely
 
 pytest.importorskip("pymunk")
 
@@ -101,4 +102,13 @@ def test_free_flight_agrees_then_short_run_stays_in_box(peer):
         assert np.all(np.isfinite(snap["positions"]))
         assert np.all((x > 0) & (x < width) & (y > 0))
         m = peer.measure(sc, snap["positions"], snap["angles"], rve_diameter=15.0)
-        assert m["n_in_rve"] > 0 and 0.0 < m["phi_clipped"] < 1.0
+        # independently: grains whose centroid is within 7.5 m of the mean centroid, and the solid
+        # area (shapely) inside that circle over its area
+        centre = snap["positions"].mean(axis=0)
+        inside = np.hypot(*(snap["positions"] - centre).T) <= 7.5
+        assert m["n_in_rve"] == int(np.count_nonzero(inside)) > 0
+        grains = sc.model.grain_types
+        poses = zip(sc.model.type_of_grain, snap["positions"], snap["angles"], strict=True)
+        solid = shapely.union_all([shapely.Polygon(grains[t].placed(p, a)) for t, p, a in poses])
+        circle = shapely.Point(*centre).buffer(7.5, quad_segs=256)
+        assert m["phi_clipped"] == pytest.approx(solid.intersection(circle).area / circle.area, abs=2e-3)

@@ -174,13 +174,17 @@ def test_float64_runs_and_agrees_with_float32():
 def test_stable_dt_formula():
     mat = get_preset("paper")
     model, _ = drop(disk_grain(1.0).scaled_to_area(6.0), 3.0, params=mat)
-    m = float(model.masses[0])
-    # disk: 1/m + R^2/I = 3/m -> m_crit = m / 6
-    r = model.radii[0]
-    inertia = float(model.inertias[0])
-    m_crit = 1.0 / (2.0 * (1.0 / m + r * r / inertia))
-    assert model.critical_mass == pytest.approx(m_crit)
-    assert Solver.stable_dt(model) == pytest.approx(mat.dt_factor * math.sqrt(m_crit / mat.k_n))
+    # analytic, for a disk of area 6 m^2: m = density * 6 and I = m R^2 / 2 (the 720-gon's are the
+    # circle's to ~1e-5), so two disks touching at lever arm r have m_crit = m / (2 (1 + 2 r^2 / R^2)):
+    # m / 6 at r = R. The engine's r is its bounding radius, which adds a quarter level-set cell
+    # (a culling margin: 1.2 % here), so dt is ~1 % more conservative than at r = R.
+    m = mat.density * 6.0
+    big_r = math.sqrt(6.0 / math.pi)
+    r = float(model.radii[0])
+    assert 1.0 < r / big_r < 1.02
+    m_crit = m / (2.0 * (1.0 + 2.0 * r**2 / big_r**2))
+    assert model.critical_mass == pytest.approx(m_crit, rel=1e-3)
+    assert Solver.stable_dt(model) == pytest.approx(mat.dt_factor * math.sqrt(m_crit / mat.k_n), rel=1e-3)
     assert Solver(model, dt=1e-5).dt == 1e-5
 
 
