@@ -97,13 +97,13 @@ def settle(n: int, mat, seed: int = 0, t_max: float = 60.0) -> dict[str, Any]:
 def packing_numbers(model, solver, state) -> dict[str, float]:
     """phi (Voronoi, in the RVE) and Z of a state."""
     from warpgrain.measure.packing import measure_packing
-    from warpgrain.measure.run import _walls_of
+    from warpgrain.measure.run import model_walls
 
     snap = state.numpy()
     pairs = np.asarray(solver.contact_pairs(state), dtype=np.int64).reshape(-1, 2)
     m = measure_packing(list(model.grain_types), snap["positions"], snap["angles"], pairs,
                         np.asarray(model.type_of_grain, dtype=np.int64), rve_diameter=50.0,
-                        walls=_walls_of(model))
+                        walls=model_walls(model))
     return {"phi": float(m.phi), "Z": float(m.Z), "Z_all": 2.0 * len(pairs) / model.n_grains}
 
 
@@ -216,7 +216,7 @@ def row_types(args, cache) -> dict[str, Any]:
 
 def row_record(args, cache) -> dict[str, Any]:
     from warpgrain.measure.packing import measure_packing
-    from warpgrain.measure.run import _walls_of, run_pluviation
+    from warpgrain.measure.run import model_walls, run_pluviation
     from warpgrain.sim import Solver
     from warpgrain.sim.scenes import pluviation
 
@@ -237,7 +237,7 @@ def row_record(args, cache) -> dict[str, Any]:
         snap = state.numpy()
         pairs = np.asarray(solver.contact_pairs(state), dtype=np.int64).reshape(-1, 2)
         m = measure_packing([g], snap["positions"], snap["angles"], pairs,
-                            model.type_of_grain.astype(np.int64), rve_diameter=50.0, walls=_walls_of(model))
+                            model.type_of_grain.astype(np.int64), rve_diameter=50.0, walls=model_walls(model))
         t2, c2 = time.perf_counter(), time.process_time()
         return {"wall_s": t2 - t0, "cpu_s": c2 - c0, "run_wall_s": t1 - t0, "run_cpu_s": c1 - c0,
                 "steps": rep.steps, "at_rest": rep.at_rest, "phi": float(m.phi), "Z": float(m.Z)}, snap

@@ -405,7 +405,7 @@ def measure(
     warpgrain's detection at these poses). Adds ``Z_gap``: Z with `gap_pairs` (``gap`` m), the same
     rule for every engine; ``n_contact_pairs`` and ``n_gap_pairs`` count pairs over all grains."""
     from warpgrain.measure.packing import coordination, in_circle, measure_packing
-    from warpgrain.measure.run import _walls_of
+    from warpgrain.measure.run import model_walls
 
     model = scene.model
     if pairs is None:
@@ -417,7 +417,7 @@ def measure(
         pairs,
         np.asarray(model.type_of_grain, dtype=np.int64),
         rve_diameter=rve_diameter,
-        walls=_walls_of(model),
+        walls=model_walls(model),
     )
     near = gap_pairs(scene.grain, positions, angles, gap)
     inside = in_circle(positions, np.asarray(m.rve_center), m.rve_diameter)

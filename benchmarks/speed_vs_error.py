@@ -175,7 +175,7 @@ def run_one(task: dict[str, Any]) -> dict[str, Any]:
     import warp as wp
 
     from warpgrain.measure.packing import measure_packing
-    from warpgrain.measure.run import _walls_of
+    from warpgrain.measure.run import model_walls
     from warpgrain.sim import Solver
     from warpgrain.sim.scenes import pluviation
 
@@ -202,7 +202,7 @@ def run_one(task: dict[str, Any]) -> dict[str, Any]:
         pairs,
         np.zeros(model.n_grains, dtype=np.int64),
         rve_diameter=50.0,
-        walls=_walls_of(model),
+        walls=model_walls(model),
     )
     speed = np.hypot(*snap["velocities"].T) + np.abs(snap["omegas"]) * grain.bounding_radius
     md = m.as_dict()

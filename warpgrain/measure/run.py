@@ -61,8 +61,9 @@ many (mean equivalent) grain diameters across: about 13 grains at phi 0.8; a sma
 no sample of the packing, so the planned one is kept and flagged instead."""
 
 
-def _walls_of(model: Any) -> list[Wall] | None:
-    """The model's walls as measurement wall lines (point, inward normal), or None."""
+def model_walls(model: Any) -> list[Wall] | None:
+    """The walls of a `warpgrain.sim.Model` as measurement wall lines ((point), (inward normal)) for
+    `warpgrain.measure.packing.measure_packing`, or None without walls."""
     walls = getattr(model, "walls", None)
     if not walls:
         return None
@@ -227,7 +228,7 @@ def run_pluviation(
         snap = state.numpy()
         pairs = np.asarray(solver.contact_pairs(state), dtype=np.int64).reshape(-1, 2)
         gap_tol = engine_contact_tolerance(solver)
-        walls = _walls_of(model)
+        walls = model_walls(model)
 
         def measure(diameter: float) -> Any:
             return measure_packing(
