@@ -752,9 +752,10 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool, sleeping: bool 
         c_out = e2p - F(2.0) * e1p
         if not (c < -F(CURVED) * h and c_in <= HALF * c and c_out <= HALF * c):
             return
-        # The point's weight ramps from 0 at these thresholds to 1 inside them (and at the lens
-        # width below), so that the contact's depth, its potential, is continuous where refinement
-        # switches on or off: a jump there pumps energy into a grain that rocks across it.
+        # The point's weight ramps from 0 at these thresholds to 1 inside them (and likewise at the
+        # second-hump and gain tests below), so that the contact's depth, its potential, is
+        # continuous where refinement switches on or off: a jump there pumps energy into a grain
+        # that rocks across it (tests/test_sim_continuity.py).
         lam = wp.min(wp.clamp(-c / (F(CURVED) * h) - ONE, ZERO, ONE),
                      wp.clamp(F(4.0) * wp.min(c_in, c_out) / c - F(2.0), ZERO, ONE))
         # and to 0 where another hump of the patch is nearly as deep: the nearest node may jump there
