@@ -99,8 +99,29 @@ def test_one_writer_at_a_time_but_readers_welcome(tmp_path: Path) -> None:
         with ResultStore(path, kind="rca", readonly=True) as reader:
             writer.put(ResultKey("new", 0, "h"), {"phi": 1.0})
             assert reader.has(ResultKey("new", 0, "h"))  # sees committed rows while the writer works
-    # The lock goes with the writer: a second writer may open now.
-    ResultStore(path, kind="rca").close()
+    # The lock goes with the writer: a second writer may open now, and a clean close leaves no
+    # lock file behind (issue 18: `store.sqlite.lock` was left after every run).
+    assert not path.with_name(path.name + ".lock").exists()
+    second = ResultStore(path, kind="rca")
+    assert path.with_name(path.name + ".lock").exists()
+    with pytest.raises(StoreError, match="another process"):
+        ResultStore(path, kind="rca")
+    second.close()
+    assert not path.with_name(path.name + ".lock").exists()
+
+
+def test_a_stale_lock_file_is_taken_over_and_removed(tmp_path: Path) -> None:
+    # A lock file no process holds (left by an older version, or by a killed writer) does not
+    # block the next writer, which removes it when it closes.
+    path = tmp_path / "s.sqlite"
+    keys = _filled_store(path, n=1)
+    lock = path.with_name(path.name + ".lock")
+    lock.write_text("")
+    with ResultStore(path, kind="rca") as writer:
+        assert writer.has(keys[0])
+        with pytest.raises(StoreError, match="another process"):
+            ResultStore(path, kind="rca")
+    assert not lock.exists()
 
 
 def test_text_file_refused_untouched(tmp_path: Path) -> None:

@@ -16,7 +16,8 @@ Safety, in the order it matters:
   and the store kind in the ``meta`` table, ``PRAGMA quick_check``) before anything writes to it,
   and a foreign or corrupted file is refused with a `StoreError`, never modified.
 - One writer at a time: a writable store holds an exclusive ``flock`` on ``PATH.lock`` (released
-  by the OS when the process dies, so a killed driver never blocks the resume).
+  by the OS when the process dies, so a killed driver never blocks the resume; a clean close
+  removes the file, and a writer only trusts a lock on the file that is still at that path).
 
 Usage::
 
@@ -172,6 +173,7 @@ class ResultStore:
         self.kind = kind
         self.readonly = readonly
         self._lock_fd: int | None = None
+        self._lock_path: Path | None = None
         self._conn: sqlite3.Connection | None = None
         exists = self.path.exists()
         if exists and self.path.is_dir():
@@ -205,19 +207,35 @@ class ResultStore:
         lock_path = self.path.with_name(self.path.name + ".lock")
         if not self.path.parent.exists():
             raise StoreError(f"folder of the results store does not exist: {self.path.parent}")
-        fd = os.open(lock_path, os.O_RDWR | os.O_CREAT, 0o644)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError as err:
+        while True:
+            fd = os.open(lock_path, os.O_RDWR | os.O_CREAT, 0o644)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError as err:
+                os.close(fd)
+                raise StoreError(
+                    f"{self.path} is being written by another process (lock {lock_path} is held); "
+                    f"wait for it to finish or stop it, then rerun"
+                ) from err
+            # The last writer removes the lock file when it closes (no leftover after a clean run):
+            # a file locked after its holder removed it is no lock; open the path again.
+            try:
+                same = os.stat(lock_path).st_ino == os.fstat(fd).st_ino
+            except FileNotFoundError:
+                same = False
+            if same:
+                break
             os.close(fd)
-            raise StoreError(
-                f"{self.path} is being written by another process (lock {lock_path} is held); "
-                f"wait for it to finish or stop it, then rerun"
-            ) from err
         self._lock_fd = fd
+        self._lock_path = lock_path
 
     def _release_lock(self) -> None:
         if self._lock_fd is not None:
+            try:  # remove the file while holding the lock (see _acquire_lock), then release it
+                if os.stat(self._lock_path).st_ino == os.fstat(self._lock_fd).st_ino:
+                    os.unlink(self._lock_path)
+            except OSError:
+                pass  # already gone, or not ours to remove: the flock is what matters
             os.close(self._lock_fd)  # closing the descriptor releases the flock
             self._lock_fd = None
 
