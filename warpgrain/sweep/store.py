@@ -173,7 +173,6 @@ class ResultStore:
         self.kind = kind
         self.readonly = readonly
         self._lock_fd: int | None = None
-        self._lock_path: Path | None = None
         self._conn: sqlite3.Connection | None = None
         exists = self.path.exists()
         if exists and self.path.is_dir():
@@ -204,7 +203,7 @@ class ResultStore:
             import fcntl
         except ImportError:  # Windows: no advisory lock; a second writer still cannot duplicate rows
             return
-        lock_path = self.path.with_name(self.path.name + ".lock")
+        lock_path = self._lock_path
         if not self.path.parent.exists():
             raise StoreError(f"folder of the results store does not exist: {self.path.parent}")
         while True:
@@ -227,7 +226,10 @@ class ResultStore:
                 break
             os.close(fd)
         self._lock_fd = fd
-        self._lock_path = lock_path
+
+    @property
+    def _lock_path(self) -> Path:
+        return self.path.with_name(self.path.name + ".lock")
 
     def _release_lock(self) -> None:
         if self._lock_fd is not None:
