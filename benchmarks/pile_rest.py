@@ -7,7 +7,10 @@ Pours ``--n`` grains of a speed-vs-error scene (``fast`` preset, friction ``--mu
 gas into a box ``--width`` m wide and runs the solver's rest rule for at most ``--t-max`` s. A pile
 whose contact potential jumps somewhere rings at the time step and never rests: before
 tests/test_sim_continuity.py passed, 2 of 3 such non-convex piles were still moving after 40 s.
-Each line: whether and when it rested, CPU seconds, grains above rest speed at the stop, the code.
+Each line: whether and when it rested, CPU seconds, steps (of which sub-steps) and pair-list
+rebuilds, grains above rest speed at the stop, the code. With ``--n 900 --width 108`` it is the
+paper's pour, which ``benchmarks/results/pour_plan.jsonl`` holds before and after the chunk planner
+of issue 14 (run with ``PYTHONPATH`` at a worktree of the older commit for "before").
 """
 
 from __future__ import annotations
@@ -51,7 +54,8 @@ def main() -> None:
         print(json.dumps({
             "scene": args.scene, "n": args.n, "width_m": args.width, "mu": args.mu, "seed": seed,
             "preset": "fast", "at_rest": bool(report.at_rest), "sim_time_s": round(report.sim_time_s, 3),
-            "t_max_s": args.t_max, "cpu_s": round(cpu, 1),
+            "t_max_s": args.t_max, "cpu_s": round(cpu, 1), "steps": report.steps,
+            "substeps": getattr(report, "substeps", None), "pair_rebuilds": report.pair_rebuilds,
             "grains_above_rest_speed": int(np.count_nonzero(speed > material.rest_speed)),
             "max_speed": float(speed.max()), "code": _code_version(), "machine": machine(),
             "date": time.strftime("%Y-%m-%d %H:%M:%S"),

@@ -110,8 +110,9 @@ def test_dt_far_above_stable_raises():
     """40x the automatic dt with Table 3's k_n (omega dt = 3.3 on the floor contact: symplectic
     Euler is unstable beyond 2) raises `SimulationUnstable`, saying where, why and what to do.
     Over a range of dt and stiffness a run either raises or returns the right answer, never NaN or
-    silently wrong numbers; at k_n = 1e8 a step that long lets even a slow grain move more than
-    `Material.max_node_step` level-set cells, so the run is sub-stepped and still comes out right."""
+    silently wrong numbers. (Sub-steps are no rescue: they limit how far a grain moves toward what
+    it can touch, and a slow grain on the floor moves less than `Material.max_node_step` level-set
+    cells per step even at 40x the dt, where the contact itself is unstable.)"""
     mat = get_preset("paper")
     model, state = drop(disk_grain(1.0), 1.05, velocity=(0.0, -0.5), params=mat)
     solver = Solver(model, dt=40 * Solver.stable_dt(model))
@@ -147,9 +148,8 @@ def test_dt_far_above_stable_raises():
             assert abs(snap["positions"][0, 1] - 1.0) < 2e-3
             assert abs(snap["positions"][0, 0]) < 1e-4
             assert solver.energy(state)["total"] < e0
-    assert outcomes[1e11, 40] == outcomes[1e11, 1000] == "raised"
-    assert outcomes[1e8, 40] == "sub-stepped"
-    assert outcomes[1e11, 5] == "ok"
+    assert outcomes[1e11, 40] == outcomes[1e11, 1000] == outcomes[1e8, 40] == "raised"
+    assert outcomes[1e11, 5] == outcomes[1e8, 5] == "ok"
 
 
 def test_deep_initial_overlap_raises():

@@ -49,9 +49,10 @@ def test_100_m_per_s_impact_does_not_tunnel(preset, shape, target):
     """A disk, or an ellipse of aspect 0.25 (tip first), shot at 100 m/s into the floor or into a
     free grain at rest: it bounces back, never ends up on the wrong side, its deepest penetration is
     the linear spring-dashpot's (0.69 v sqrt(m_eff / k_n) when it hits centrally, 7-10 % of a
-    diameter with "fast", < 1 % with "paper"), and the steps were sub-stepped exactly where 2 v dt
-    (the solver's conservative prediction) exceeds max_node_step level-set cells: no boundary point
-    moved more than that per step."""
+    diameter with "fast", < 1 % with "paper"), and the steps were sub-stepped exactly where the
+    approach speed times dt exceeds max_node_step level-set cells (the grains can meet within a
+    step from the start): no boundary point moved more than that per step relative to the surface
+    it hits."""
     g = disk_grain(1.0).scaled_to_area(6.0) if shape == "disk" else ellipse_grain(0.25)
     disk = disk_grain(1.0).scaled_to_area(6.0)
     mat = get_preset(preset)
@@ -126,31 +127,40 @@ def test_100_m_per_s_impact_does_not_tunnel(preset, shape, target):
     assert depth.max() < (0.11 if preset == "fast" else 0.011) * g.equivalent_diameter
     assert depth[-1] == 0.0
 
-    # sub-stepped exactly where the speed limit says so, and to the level it says
-    ratio = 2.0 * V_IMPACT * solver.dt / solver.max_node_move
+    # sub-stepped exactly where the speed limit says so, and to the level it says: the grains
+    # can meet within a step from the start, so the approach speed sets the level
+    ratio = V_IMPACT * solver.dt / solver.max_node_move
     level = max(0, math.ceil(math.log2(ratio)))
     assert report.max_substep_level == level
     assert (report.substeps > 0) == (level > 0)
     assert report.steps == state.steps - steps0 == int(taken.sum())
     assert report.sim_time_s == pytest.approx(len(trace) * solver.dt, rel=1e-12)
     assert state.time == pytest.approx(len(trace) * solver.dt, rel=1e-9)
-    # no boundary point moved more than max_node_move in a step
-    move = np.linalg.norm(np.diff(nodes, axis=0), axis=2).max(axis=1) / taken[1:]
+    # no boundary point moved more than max_node_move in a step relative to what it hits (the
+    # floor, or the target disk, whose turning does not move its surface)
+    hit = np.zeros_like(pos[:, 0]) if target == "floor" else pos[:, 0]
+    rel = nodes - hit[:, None, :]
+    move = np.linalg.norm(np.diff(rel, axis=0), axis=2).max(axis=1) / taken[1:]
     assert move.max() <= solver.max_node_move
-    if preset == "fast":
+    if preset == "fast" and shape == "disk":
         assert ratio > 1.0  # the test exercises the sub-stepping
 
 
 def test_sub_stepping_keeps_time_exact_and_counts_steps():
-    """A disk in free flight at 100 m/s with k 1e9, dt_factor 0.3, max_node_step 0.5 (no
-    gravity): each dt runs as 4 sub-steps (level 2); t_max, callbacks (every callback_every steps
-    of dt) and the position stay exact, max_steps counts sub-steps. A skin too thin for one step
-    sub-steps too (it used to raise)."""
-    mat = get_preset("fast").replace(gravity=0.0, max_node_step=0.5, dt_factor=0.3)
+    """A disk sliding at 100 m/s along a wall 1 mm away (k 1e9, dt_factor 0.3, max_node_step 0.25,
+    no gravity): within reach of the wall, each dt runs as 4 sub-steps (level 2); t_max,
+    callbacks (every callback_every steps of dt) and the position stay exact, max_steps counts
+    sub-steps. In free flight the same disk takes whole steps, and a skin too thin for one step
+    is widened instead (it used to sub-step)."""
+    mat = get_preset("fast").replace(gravity=0.0, max_node_step=0.25, dt_factor=0.3)
     g = disk_grain(1.0).scaled_to_area(6.0)
-    model, state = scene([g], [0], np.array([[0.0, 0.0]]), velocities=np.array([[V_IMPACT, 0.0]]), params=mat)
+    floor = HalfPlane((0.0, 0.0), (0.0, 1.0))
+    y0 = g.bounding_radius + 1e-3
+    model, state = scene([g], [0], np.array([[0.0, y0]]), velocities=np.array([[V_IMPACT, 0.0]]),
+                         walls=[floor], params=mat)
     solver = Solver(model)
     dt = solver.dt
+    assert 2 < V_IMPACT * dt / solver.max_node_move <= 4
     calls = []
     report = solver.run(state, t_max=10.3 * dt, until_rest=False, callback_every=3,
                         callback=lambda st, k, t: calls.append((k, t, st.steps)))
@@ -161,19 +171,21 @@ def test_sub_stepping_keeps_time_exact_and_counts_steps():
     assert [(k, n) for k, _, n in calls] == [(3, 12), (6, 24), (9, 36)]
     assert [t for _, t, _ in calls] == pytest.approx([3 * dt, 6 * dt, 9 * dt], rel=1e-12)
     assert state.numpy()["positions"][0, 0] == pytest.approx(V_IMPACT * 11 * dt, rel=1e-6)
+    assert state.numpy()["positions"][0, 1] == pytest.approx(y0, abs=1e-9)
 
     report = solver.run(state, max_steps=5, until_rest=False)
     assert report.stop_reason == "max_steps" and report.steps == 5
     assert report.sim_time_s == pytest.approx(1.25 * dt, rel=1e-12)
     assert state.time == pytest.approx(12.25 * dt, rel=1e-12)
 
-    # the speed limit off, a skin of 0.002 radii: one full step (0.048 m) would use it all up
-    thin = mat.replace(max_node_step=1e6, skin=0.002)
-    v0 = np.array([[V_IMPACT, 0.0]])
-    model, state = scene([g], [0], np.array([[0.0, 0.0]]), velocities=v0, params=thin)
+    # in free flight, with a skin of 0.002 radii: one full step (0.048 m) would use it all up
+    thin = mat.replace(skin=0.002)
+    model, state = scene([g], [0], np.array([[0.0, 0.0]]), velocities=np.array([[V_IMPACT, 0.0]]),
+                         params=thin)
     solver = Solver(model)
     report = solver.run(state, t_max=8 * solver.dt, until_rest=False)
-    assert report.max_substep_level == math.ceil(math.log2(2.0 * V_IMPACT * solver.dt / (0.5 * solver.skin)))
+    assert report.substeps == 0 and report.steps == 8
+    assert state.contacts.skin > 2.0 * 2.0 * V_IMPACT * solver.dt
     assert state.numpy()["positions"][0, 0] == pytest.approx(V_IMPACT * 8 * solver.dt, rel=1e-6)
 
 
@@ -182,10 +194,12 @@ def test_sub_stepping_limit_is_validated_and_raises_when_exhausted():
         get_preset("fast").replace(max_node_step=0.0)
     with pytest.raises(ValueError, match="max_node_step"):
         get_preset("fast").replace(max_node_step=float("nan"))
-    # 1e9 m/s: even dt / 2^10 moves a node a metre per step
+    # 1e9 m/s toward a wall 1 mm away: even dt / 2^10 moves a node a metre per step
     mat = get_preset("fast").replace(gravity=0.0)
-    model, state = scene([disk_grain(1.0)], [0], np.array([[0.0, 0.0]]), velocities=np.array([[1e9, 0.0]]),
-                         params=mat)
+    g = disk_grain(1.0)
+    floor = HalfPlane((0.0, 0.0), (0.0, 1.0))
+    model, state = scene([g], [0], np.array([[0.0, g.bounding_radius + 1e-3]]),
+                         velocities=np.array([[0.0, -1e9]]), walls=[floor], params=mat)
     with pytest.raises(SimulationUnstable, match="sub-steps") as info:
         Solver(model).run(state, max_steps=10, until_rest=False)
     assert "max_node_move" in str(info.value) and info.value.grain == 0

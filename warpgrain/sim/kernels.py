@@ -25,7 +25,8 @@ per-grain type and a scene without sleep compiles no sleep code. Each kernel doe
   faster than ``sleep_speed``; ``wall_forces`` likewise skips a sleeping grain's walls.
 - ``monitor``: reductions the host reads every few steps (max speed, grains faster than the rest
   speed, displacement since the last neighbour-list build, energies, deepest overlap, NaNs,
-  bounding box).
+  bounding box); ``closing_speed`` adds how fast the listed pairs that can touch soon approach
+  (the walls' share comes from ``monitor``).
 
 Precision: absolute positions and angles are float64 whatever the float type; kernels work on
 positions relative to a grain's centre (or a wall's point), which float32 holds to ~1e-7 m, so
@@ -94,8 +95,12 @@ STAT_YMIN = 7
 STAT_YMAX = 8
 STAT_NAN = 9
 STAT_NFAST = 10
-N_STATS = 11
-"""Layout of the float64 monitor array the host reads."""
+STAT_VCLOSE = 11
+N_CLOSE = 11
+N_STATS = STAT_VCLOSE + N_CLOSE
+"""Layout of the float64 monitor array the host reads. STAT_VCLOSE + k, k < N_CLOSE: the fastest
+approach of two boundary points (m/s) over the listed pairs and the grain-wall pairs that can
+touch within 2^k steps of dt (`closing_speed`): the speed limit of `Solver.run`'s sub-stepping."""
 
 COUNT_TESTS = 0
 COUNT_SAMPLES = 1
@@ -312,6 +317,20 @@ def _base(dtype: str) -> SimpleNamespace:
         stats[STAT_XMAX] = -big
         stats[STAT_YMAX] = -big
 
+    @wp.func
+    def add_closing(stats: wp.array(dtype=wp.float64), gap: F, speed: F, g: F, dt: F):
+        """Count ``speed`` (m/s) toward STAT_VCLOSE + k for every k at which something ``gap`` m
+        away can be reached within 2^k steps of ``dt``: (2 v + g t) t >= gap, the prediction of
+        `solver.reach` (speed may double in a collision; twice a free fall from rest)."""
+        t = dt
+        reached = False
+        for k in range(N_CLOSE):
+            if not reached:
+                reached = (F(2.0) * speed + g * t) * t >= gap
+            if reached:
+                wp.atomic_max(stats, STAT_VCLOSE + k, wp.float64(speed))
+            t = t * F(2.0)
+
     @wp.kernel(module="unique", enable_backward=False)
     def monitor(
         gr: Grains,
@@ -323,6 +342,9 @@ def _base(dtype: str) -> SimpleNamespace:
         overlap: wp.array(dtype=F),
         overlap_seen: wp.array(dtype=F),
         rest_speed: F,
+        wall_point: wp.array(dtype=P2),
+        wall_normal: wp.array(dtype=V2),
+        dt: F,
         stats: wp.array(dtype=wp.float64),
     ):
         i = wp.tid()
@@ -349,6 +371,40 @@ def _base(dtype: str) -> SimpleNamespace:
         wp.atomic_max(stats, STAT_XMAX, x[0])
         wp.atomic_min(stats, STAT_YMIN, x[1])
         wp.atomic_max(stats, STAT_YMAX, x[1])
+        gap = F(1.0e30)
+        for w in range(wall_point.shape[0]):
+            off = x - wall_point[w]
+            nrm = wall_normal[w]
+            gap = wp.min(gap, F(off[0]) * nrm[0] + F(off[1]) * nrm[1] - gr.radius[i])
+        add_closing(stats, gap, F(speed), wp.length(gravity), dt)
+
+    @wp.kernel(module="unique", enable_backward=False)
+    def closing_speed(
+        gr: Grains,
+        gravity: V2,
+        pos: wp.array(dtype=P2),
+        vel: wp.array(dtype=V2),
+        omg: wp.array(dtype=F),
+        pair_i: wp.array(dtype=wp.int32),
+        pair_j: wp.array(dtype=wp.int32),
+        pair_count: wp.array(dtype=wp.int32),
+        dt: F,
+        stats: wp.array(dtype=wp.float64),
+    ):
+        """STAT_VCLOSE + k over the listed pairs: a bound on how fast two boundary points of a pair
+        approach (|v_j - v_i| + |w_i| r_i + |w_j| r_j), for the pairs whose bounding circles can
+        meet within 2^k steps of dt. A pair that cannot meet needs no sub-steps however fast it
+        moves."""
+        p = wp.tid()
+        if p >= pair_count[0]:
+            return
+        i = pair_i[p]
+        j = pair_j[p]
+        ri = gr.radius[i]
+        rj = gr.radius[j]
+        gap = F(wp.length(pos[j] - pos[i])) - ri - rj
+        v_rel = wp.length(vel[j] - vel[i]) + wp.abs(omg[i]) * ri + wp.abs(omg[j]) * rj
+        add_closing(stats, gap, v_rel, wp.length(gravity), dt)
 
     # ------------------------------------------------------------------ broadphase
     @wp.kernel(module="unique", enable_backward=False)
@@ -489,6 +545,7 @@ def _base(dtype: str) -> SimpleNamespace:
         rotations=rotations,
         reset_stats=reset_stats,
         monitor=monitor,
+        closing_speed=closing_speed,
         grid_assign=grid_assign,
         grid_scatter=grid_scatter,
         pair_count=pair_count_k,

@@ -95,15 +95,13 @@ class Material:
     should be (1.6e-5 m for a 6 m^2 grain with k_n = 1e9)."""
     max_node_step: float = 1.0
     """Speed limit of a step, in units of the smallest level-set spacing h of the model's grain
-    types: `Solver.run` splits a stretch of steps into sub-steps dt / 2^m (smallest m) where a
-    boundary point could otherwise move more than ``max_node_step * h`` in one step (predicted
-    from the fastest boundary point as the neighbour list's skin is: two grains may close at
-    twice the fastest speed), so fast grains cannot tunnel into or through a level set: a point
-    moves at most one cell per step, and a grain at the fastest speed about half a cell. Why 1 and
-    not less: 0.5 sub-steps most of a `fast` 900-grain pour from the paper's gas (its top row falls
-    ~360 m and lands at ~85 m/s) and took 2.1x the CPU time, 1.0 only its last, fastest part
-    (+19 %). For grains of area 6 m^2 (h = d_eq / 40) it engages above ~40 m/s with ``"fast"``
-    (~70 m/s at dt_factor 0.3), and above ~1000 m/s with ``"paper"`` (never in a pour)."""
+    types: `Solver.run` shortens a chunk, and splits its steps into sub-steps dt / 2^m (smallest
+    m) only where a boundary point could otherwise move more than ``max_node_step * h`` in one
+    step toward something it can touch within the chunk (a listed pair's approach speed or a
+    grain's speed near a wall, plus gravity; see `warpgrain.sim.solver`), so fast grains cannot
+    tunnel into or through a level set; grains in free flight are never sub-stepped. For grains
+    of area 6 m^2 (h = d_eq / 40) it engages for pairs meeting faster than ~85-110 m/s with
+    ``"fast"`` (the paper's pour lands at up to ~85 m/s), and ~2000 m/s with ``"paper"``."""
     name: str = "custom"
     """Preset name (informational)."""
 

@@ -16,24 +16,32 @@ per-step work. After each chunk the host reads ~10 numbers (the monitor) and dec
 - at rest -> stop (`quiet`: all grains but a few rattlers (``rest_fraction``) slower than
   ``rest_speed``, and the rms speed too, at every check for at least ``rest_time``; the clock is
   kept on the state, so a run continued by another call goes on counting);
-- neighbour-list rebuild: pairs are listed when their bounding circles come within a skin
-  (``skin`` * largest bounding radius); the list is rebuilt before any grain can have moved half
-  the skin, predicted as displacement so far + 2 v_max K dt + g (K dt)^2 for the next K steps
-  (speed may double in a collision; twice a free fall from rest);
-- the next chunk's length (a power of two) from that prediction;
-- speed-limited sub-stepping: no boundary point may move more than ``max_node_move`` =
-  ``Material.max_node_step`` * (smallest level-set spacing of the grain types) in one step, so a
-  fast grain can neither jump deep into (or through) a level set nor meet a contact in too few
-  steps. With the same prediction, a boundary point moves up to (2 v_max + g tau) dt' per step in
-  a chunk of duration tau; where that exceeds ``max_node_move`` (or one step would use up half the
-  skin) the chunk is run with sub-steps dt' = dt / 2^m, m the smallest level that satisfies both
-  (m <= 10, else `SimulationUnstable`). Every kernel (forces, tangential spring history, damping,
-  integration) gets dt'. Time is kept on a grid of dt / 2^10, and a chunk at level m starts on a
-  multiple of dt / 2^m, so a run returns to whole steps of dt as soon as it can and ``t_max`` is
-  honoured exactly. At the presets' dt this engages only for fast grains (above ~40 m/s with
-  ``"fast"``, ~70 m/s at dt_factor 0.3 and ~1000 m/s with ``"paper"`` for grains of area
-  6 m^2); a run that never needs it takes exactly the steps it took before sub-stepping existed
-  (same results, bit for bit).
+- neighbour-list rebuild: pairs are listed when their bounding circles come within a skin; the
+  list is rebuilt before any grain can have moved half the skin, predicted as displacement so far
+  + 2 v_max K dt + g (K dt)^2 for the next K steps (speed may double in a collision; twice a free
+  fall from rest). The skin is ``Material.skin`` bounding radii while grains are slow; a list
+  rebuilt while grains fall fast gets a skin that lasts `SKIN_STEPS` steps of the fastest grain
+  (up to `MAX_SKIN` radii), so a pour rebuilds every ~5-20 steps instead of every 1-2, and a list
+  built that wide is rebuilt at the base skin once the grains have slowed down;
+- the next chunk's length (a power of two) from that prediction and from the speed limit;
+- speed-limited sub-stepping, only where something needs it: no boundary point may move more
+  than ``max_node_move`` = ``Material.max_node_step`` * (smallest level-set spacing of the grain
+  types) per step *toward something it can touch* within the chunk, so a fast grain can neither
+  jump deep into (or through) a level set nor meet a contact in too few steps. The monitor
+  reports, for chunks of 2^k steps of dt (k < `kernels.N_CLOSE`), the fastest approach speed
+  (|v_j - v_i| + |w_i| r_i + |w_j| r_j, or a grain's own speed toward a wall) over the listed
+  pairs and walls whose gap that chunk could close (the skin's prediction); a chunk is shortened
+  until its pairs obey (v + g tau) dt' <= max_node_move, and only where one step of dt would
+  still break it are the steps split into sub-steps dt' = dt / 2^m, m the smallest level that
+  satisfies both limits (m <= 10, else `SimulationUnstable`). A grain in free flight, however
+  fast, is never sub-stepped; a pair's own collision cannot raise its approach speed
+  (restitution <= 1), so the speed limit takes the approach speed as it is, plus gravity. The
+  planning is the plain function `plan_chunk` (tested on its own). Every kernel (forces,
+  tangential spring history, damping, integration) gets dt'. Time is kept on a grid of
+  dt / 2^10, and a chunk at level m starts on a multiple of dt / 2^m, so a run returns to whole
+  steps of dt as soon as it can and ``t_max`` is honoured exactly. At the presets' dt this
+  engages only for pairs that meet faster than ~85-110 m/s with ``"fast"`` (grains of area 6 m^2),
+  and never with ``"paper"`` (~2000 m/s).
   ``State.steps`` and ``RunReport.steps`` count the steps actually taken (a sub-step is a step);
   ``RunReport.substeps`` and ``max_substep_level`` say how many were sub-steps and the finest m.
 """
@@ -42,7 +50,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -75,6 +83,124 @@ def quiet(
     allowed = max(1, math.floor(rest_fraction * n_grains))
     rms = math.sqrt(max(2.0 * kinetic_energy, 0.0) / total_mass) if total_mass > 0 else math.inf
     return n_fast <= allowed and rms < rest_speed
+
+
+SKIN_STEPS = 16
+"""A neighbour list rebuilt while grains move fast gets a skin wide enough for this many steps of
+the fastest grain's predicted motion (within [``Material.skin``, ``MAX_SKIN``])."""
+MAX_SKIN = 1.0
+"""The widest neighbour skin `Solver.run` builds, in largest bounding radii."""
+
+
+@dataclass(frozen=True)
+class ChunkPlan:
+    """What `Solver.run` does next (`plan_chunk`)."""
+
+    level: int = 0
+    """Sub-step level m: the chunk's steps are dt / 2^m long."""
+    n_steps: int = 0
+    """Steps in the chunk (a power of two)."""
+    rebuild_skin: float = 0.0
+    """> 0: first rebuild the neighbour list with this skin (m), read the monitor again and plan
+    again with ``may_rebuild`` False; ``level`` and ``n_steps`` are then not set."""
+    problem: str = ""
+    """Non-empty: no sub-step level down to dt / 2^MAX_SUBSTEP_LEVEL meets the limits (the run
+    stops with `SimulationUnstable`)."""
+
+
+def reach(speed: float, gravity: float, duration: float) -> float:
+    """The prediction every limit of `plan_chunk` uses: a boundary point at ``speed`` m/s moves at
+    most (2 v + g t) t in ``duration`` t s (speed may double in a collision; twice a free fall from
+    rest)."""
+    return (2.0 * speed + gravity * duration) * duration
+
+
+def plan_chunk(
+    *,
+    phase_level: int,
+    dt: float,
+    check_every: int,
+    v_max: float,
+    v_close: Sequence[float],
+    disp: float,
+    gravity: float,
+    max_node_move: float,
+    skin: float,
+    base_skin: float,
+    max_skin: float,
+    may_rebuild: bool,
+    steps_left: int | None = None,
+    ticks_left: int | None = None,
+    ticks_to_callback: int | None = None,
+) -> ChunkPlan:
+    """The next chunk of `Solver.run`, from the monitor's numbers at the end of the last one.
+
+    ``phase_level``: the finest level whose step the run's time is on (0 on a whole step of ``dt``
+    s). ``v_max`` (m/s): the fastest boundary point anywhere. ``v_close[k]``: the fastest approach
+    of two boundary points that can meet within 2^k steps of dt (listed pairs and walls,
+    `kernels.closing_speed`; non-decreasing in k). ``disp`` (m): the largest displacement since
+    the list was built with ``skin`` (m). Limits on the chunk: ``steps_left`` steps,
+    ``ticks_left`` and ``ticks_to_callback`` ticks of dt / 2^MAX_SUBSTEP_LEVEL (None: no limit).
+
+    - Speed limit: the longest chunk at the coarsest level m >= ``phase_level`` in which no point
+      approaching something it can touch within the chunk moves more than ``max_node_move`` per
+      step relative to it, ``(v_close[k] + g tau) dt'`` for a chunk of n steps of dt' lasting
+      tau <= 2^k dt. A grain in free flight (nothing within reach) is never sub-stepped, however
+      fast; a pair closing fast gets shorter chunks as it nears, and sub-steps only from the
+      chunk in which it can meet.
+    - Skin: the chunk may not let a grain use up half the skin, ``disp + reach(v_max, g, tau)``;
+      if the next two steps could, the list is rebuilt first, with a skin that fits `SKIN_STEPS`
+      steps of dt (``2 reach(v_max, g, SKIN_STEPS dt)``, clipped to [``base_skin``,
+      ``max_skin``]); a skin wider than twice that need (after a fast fall) is rebuilt narrower.
+      Otherwise the chunk is halved until it fits; a chunk of one step that still does not fit
+      sub-steps.
+    """
+    tps = 1 << MAX_SUBSTEP_LEVEL
+    top = len(v_close) - 1
+    level = int(phase_level)
+    half = 0.5 * skin
+    while True:
+        tick = tps >> level
+        step = dt / (1 << level)
+        want = min(int(check_every), 1 << top)
+        for left in (steps_left, None if ticks_left is None else ticks_left // tick,
+                     None if ticks_to_callback is None else ticks_to_callback // tick):
+            if left is not None:
+                want = min(want, left)
+        if want < 1:
+            return ChunkPlan(problem=f"no whole step of dt / 2^{level} fits the chunk's limits")
+        n = 1 << int(math.floor(math.log2(want)))
+
+        def step_move(n: int, level: int = level, step: float = step) -> float:
+            k = max(0, n.bit_length() - 1 - level)  # the chunk lasts at most 2^k steps of dt
+            # A pair's own collision cannot raise its approach speed (restitution <= 1): what
+            # reaches the chunk's last step is gravity's g tau (a third grain's push is not foreseen).
+            return (v_close[k] + gravity * n * step) * step
+
+        while n > 1 and step_move(n) > max_node_move:
+            n //= 2
+        if step_move(n) > max_node_move:
+            if level == MAX_SUBSTEP_LEVEL:
+                return ChunkPlan(problem=(
+                    f"a boundary point may move {step_move(n):.3g} m per step toward a neighbour "
+                    f"even with dt / 2^{MAX_SUBSTEP_LEVEL} sub-steps, more than max_node_move = "
+                    f"{max_node_move:.3g} m"))
+            level += 1
+            continue
+        if may_rebuild:
+            need = min(max(2.0 * reach(v_max, gravity, SKIN_STEPS * dt), base_skin), max_skin)
+            if disp + reach(v_max, gravity, min(n, 2) * step) > half or skin > max(2.0 * need, base_skin):
+                return ChunkPlan(rebuild_skin=need)
+        while n > 1 and disp + reach(v_max, gravity, n * step) > half:
+            n //= 2
+        if n == 1 and disp + reach(v_max, gravity, step) > half:
+            if level == MAX_SUBSTEP_LEVEL:
+                return ChunkPlan(problem=(
+                    f"grains move more than half the neighbour skin ({skin:.3g} m) per step even "
+                    f"with dt / 2^{MAX_SUBSTEP_LEVEL} sub-steps"))
+            level += 1
+            continue
+        return ChunkPlan(level=level, n_steps=n)
 
 
 class SimulationUnstable(UserError):  # noqa: N818 - public name
@@ -201,7 +327,10 @@ class Solver:
         self._seqs: dict = {}
         self._seq_owner: tuple | None = None
         self.skin: float = p.skin * float(model.radii.max())
-        """Neighbour-list skin, m."""
+        """Neighbour-list skin, m, while grains are slow (``Material.skin``); `run` widens it
+        while they move fast (`plan_chunk`), up to ``max_skin``."""
+        self.max_skin: float = max(MAX_SKIN * float(model.radii.max()), self.skin)
+        """The widest skin `run` builds, m (`MAX_SKIN` bounding radii)."""
         self.max_node_move: float = p.max_node_step * float(model.type_ls_spacing.min())
         """m, the most a boundary point may move in one step of `run` (else it sub-steps)."""
         self.contact_tolerance: float = model.contact_tolerance
@@ -215,7 +344,7 @@ class Solver:
         """m/s^2: a sleeping grain wakes when its load changes by more than this per unit mass
         (as the acceleration of its fastest boundary point; `Material.sleep_force`)."""
         k = model.k
-        for kernel in (k.pair_forces, k.wall_forces, k.integrate, k.reset_stats, k.monitor):
+        for kernel in (k.pair_forces, k.wall_forces, k.integrate, k.reset_stats, k.monitor, k.closing_speed):
             kernel.module.load(wp.get_device(dev))  # compile now, not inside a graph capture
 
     # ------------------------------------------------------------------ time step
@@ -379,10 +508,23 @@ class Solver:
                 self._overlap,
                 self._overlap_seen,
                 m.k.F(m.params.rest_speed),
+                m.wall_point,
+                m.wall_normal,
+                m.k.F(self.dt),
                 self._stats,
             ],
             device=m.device,
         )
+        cs = s.contacts
+        if cs.built:
+            b = cs.active
+            wp.launch(
+                m.k.closing_speed,
+                dim=cs.pair_i[b].shape[0],
+                inputs=[m.grains, m.gravity, s.positions, s.velocities, s.omegas, cs.pair_i[b], cs.pair_j[b],
+                        cs.pair_count[b], m.k.F(self.dt), self._stats],
+                device=m.device,
+            )
 
     def _read_stats(self, s: State) -> np.ndarray:
         self._launch_monitor(s)
@@ -507,6 +649,7 @@ class Solver:
             cs.wc_valid.zero_()
         cs.active = nb
         cs.n_pairs = total
+        cs.skin = skin
         cs.built = True
         cs.builds += 1
         wp.copy(cs.x_ref, state.positions)
@@ -523,7 +666,7 @@ class Solver:
             return
         st = self._read_stats(state)
         self._check_finite(st, state)
-        if st[kn.STAT_DISP] + 2.0 * st[kn.STAT_VMAX] * self.dt + 1e-12 > 0.5 * self.skin:
+        if st[kn.STAT_DISP] + 2.0 * st[kn.STAT_VMAX] * self.dt + 1e-12 > 0.5 * cs.skin:
             self.build_pairs(state)
 
     # ------------------------------------------------------------------ stepping
@@ -621,6 +764,13 @@ class Solver:
                 state.time,
             )
 
+    @staticmethod
+    def _monitored(st: np.ndarray, state: State) -> dict:
+        """The monitor's numbers that `plan_chunk` reads."""
+        close = st[kn.STAT_VCLOSE : kn.STAT_VCLOSE + kn.N_CLOSE]
+        return {"v_max": float(st[kn.STAT_VMAX]), "v_close": tuple(float(v) for v in close),
+                "disp": float(st[kn.STAT_DISP]), "skin": state.contacts.skin}
+
     def _fastest(self, state: State) -> int:
         snap = state.numpy()
         speed = np.hypot(*snap["velocities"].T) + np.abs(snap["omegas"]) * self.model.radii
@@ -691,62 +841,31 @@ class Solver:
         # ticks since the first of the consecutive quiet checks (-1: not quiet now), from the state
         rest_acc = int(round(state.rest_clock / self.dt * tps)) if state.rest_clock >= 0 else -1
         at_rest = False
-        half_skin = 0.5 * self.skin
-        move = self.max_node_move
         while (limit_n is None or done_n < limit_n) and (limit_t is None or done_t < limit_t):
             # A chunk at level m starts on a multiple of dt / 2^m (where the last one left off).
             phase = done_t % tps
-            level = 0 if phase == 0 else MAX_SUBSTEP_LEVEL - ((phase & -phase).bit_length() - 1)
-            rebuilt = False
-            while True:
-                tick = tps >> level
-                dt = self.dt / (1 << level)
-                g_dt = p.gravity * dt
-                want = p.check_every
-                if limit_n is not None:
-                    want = min(want, limit_n - done_n)
-                if limit_t is not None:
-                    want = min(want, (limit_t - done_t) // tick)
-                if callback is not None:
-                    want = min(want, (cb_t - done_t % cb_t) // tick)
-
-                def margin(n: int, st: np.ndarray = st, dt: float = dt, g_dt: float = g_dt) -> float:
-                    # 2 v t: speed may double in collisions; g t^2: twice a free fall from rest
-                    return (2.0 * st[kn.STAT_VMAX] + g_dt * n) * n * dt
-
-                n_steps = 1 << int(math.floor(math.log2(want)))
-                # speed limit: the same prediction per step (a power of two is the first that fits)
-                step_move = margin(n_steps) / n_steps
-                if step_move > move:
-                    if level == MAX_SUBSTEP_LEVEL:
-                        raise SimulationUnstable(
-                            state.steps,
-                            self._fastest(state),
-                            f"a boundary point may move {step_move:.3g} m per step even with dt / "
-                            f"2^{MAX_SUBSTEP_LEVEL} sub-steps, more than max_node_move = {move:.3g} m "
-                            f"(max_node_step {p.max_node_step} of the level-set spacing)",
-                            state.time,
-                        )
-                    level += 1
-                    continue
-                if not rebuilt and st[kn.STAT_DISP] + margin(min(n_steps, 2)) > half_skin:
-                    self.build_pairs(state)
-                    st[kn.STAT_DISP] = 0.0
-                    rebuilt = True
-                while n_steps > 1 and st[kn.STAT_DISP] + margin(n_steps) > half_skin:
-                    n_steps //= 2
-                if n_steps == 1 and margin(1) > half_skin:
-                    if level == MAX_SUBSTEP_LEVEL:
-                        raise SimulationUnstable(
-                            state.steps,
-                            self._fastest(state),
-                            f"grains move more than a quarter of the neighbour skin ({self.skin:.3g} m) "
-                            f"per step even with dt / 2^{MAX_SUBSTEP_LEVEL} sub-steps",
-                            state.time,
-                        )
-                    level += 1
-                    continue
-                break
+            plan_args = {
+                "phase_level": 0 if phase == 0 else MAX_SUBSTEP_LEVEL - ((phase & -phase).bit_length() - 1),
+                "dt": self.dt,
+                "check_every": p.check_every,
+                "gravity": p.gravity,
+                "max_node_move": self.max_node_move,
+                "base_skin": self.skin,
+                "max_skin": self.max_skin,
+                "steps_left": None if limit_n is None else limit_n - done_n,
+                "ticks_left": None if limit_t is None else limit_t - done_t,
+                "ticks_to_callback": cb_t - done_t % cb_t if callback is not None else None,
+            }
+            plan = plan_chunk(**plan_args, **self._monitored(st, state), may_rebuild=True)
+            if plan.rebuild_skin > 0:
+                self.build_pairs(state, skin=plan.rebuild_skin)
+                st = self._read_stats(state)
+                plan = plan_chunk(**plan_args, **self._monitored(st, state), may_rebuild=False)
+            if plan.problem:
+                raise SimulationUnstable(state.steps, self._fastest(state), plan.problem, state.time)
+            level, n_steps = plan.level, plan.n_steps
+            tick = tps >> level
+            dt = self.dt / (1 << level)
             if n_steps == 1:
                 self._launch_step(state, twin, dt)
                 for a, b in (

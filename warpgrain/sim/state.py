@@ -54,6 +54,8 @@ class ContactState:
         self.n_pairs = 0
         self.built = False
         self.builds = 0
+        self.skin = 0.0
+        """m: the skin the list was last built with (`Solver.build_pairs`)."""
         self.history_width = kn.NS if model.k.frictional else 0
         self.pair_count = [wp.zeros(1, dtype=wp.int32, device=dev) for _ in range(2)]
         self.offsets = [wp.zeros(n, dtype=wp.int32, device=dev) for _ in range(2)]
