@@ -318,16 +318,7 @@ def row_graph(args, cache) -> dict[str, Any]:
     advance = {}
     for name in ("run_graphs", "run_no_graphs", "step_per_step"):
         model, state = model_from(snap, [disk()], np.zeros(args.n, np.int32), mat, box=Box(108.0, 402.0))
-        solver = Solver(model)
-        if name == "run_no_graphs":
-            record_seq = solver._sequence
-
-            def no_graph(*a, record_seq=record_seq, **kw):
-                seq = record_seq(*a, **kw)
-                seq.graph = None  # replay() issues the recorded launches from Python again
-                return seq
-
-            solver._sequence = no_graph
+        solver = Solver(model, record_graphs=name != "run_no_graphs")
         if name == "step_per_step":
             other = state.twin()
             pair = [state, other]

@@ -75,7 +75,8 @@ def main(argv: list[str] | None = None) -> dict:
 
     # Each kernel of a step, timed one launch at a time: wp.launch is wrapped so that every launch
     # is synchronised and its time charged to its kernel (CPU launches run synchronously anyway).
-    twin = solver._twin(state)
+    twin = state.twin()
+    pair = [state, twin]
     per_kernel: dict[str, list[float]] = {}
     launch = wp.launch
 
@@ -91,11 +92,13 @@ def main(argv: list[str] | None = None) -> dict:
 
     wp.launch = timed_launch
     try:
-        solver._launch_step(state, twin, solver.dt)  # warm
+        # Solver.step: the step's kernels plus the monitor (its neighbour-list check), as run's chunks
+        solver.step(pair[0], pair[1])  # warm
+        pair.reverse()
         per_kernel.clear()
         for _ in range(args.steps):
-            solver._launch_step(state, twin, solver.dt)
-            solver._launch_monitor(state)
+            solver.step(pair[0], pair[1])
+            pair.reverse()
         step_kernels = {
             k: {
                 "ms_wall": 1e3 * v[0] / args.steps,

@@ -53,14 +53,15 @@ def test_one_shape_registered_once_or_ten_times_gives_the_same_bits():
 
 
 def test_callbacks_and_step_by_step_do_not_change_results():
-    """Recording (a callback that reads contacts every few steps), Solver.run in graph chunks and
-    Solver.step one step at a time take the same steps, bit for bit."""
+    """Recording (a callback that reads contacts every few steps), Solver.run in graph chunks,
+    Solver.run without graphs (``record_graphs=False``) and Solver.step one step at a time take the
+    same steps, bit for bit."""
     mat = get_preset("fast")
     shapes = [disk_grain(1.0, n_nodes=48), rectangle_grain(2.0, 1.2, n_nodes=48)]
     out = []
-    for mode in ("plain", "callback", "step"):
+    for mode in ("plain", "callback", "step", "no_graphs"):
         model, state = small_pour(mat, shapes=shapes)
-        solver = Solver(model)
+        solver = Solver(model, record_graphs=mode != "no_graphs")
         if mode == "step":
             a, b = state, state.twin()
             for _ in range(4000):
@@ -71,7 +72,7 @@ def test_callbacks_and_step_by_step_do_not_change_results():
             report = solver.run(state, max_steps=4000, until_rest=False, callback=cb, callback_every=37)
             assert report.substeps == 0 and report.contacts > 10 and report.pair_rebuilds > 20
         out.append(state.numpy())
-    assert same(out[0], out[1]) and same(out[0], out[2])
+    assert same(out[0], out[1]) and same(out[0], out[2]) and same(out[0], out[3])
 
 
 def test_neighbour_list_lists_each_grains_partners_in_ascending_order():

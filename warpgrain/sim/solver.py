@@ -276,10 +276,12 @@ class _Sequence:
     """A fixed sequence of kernel launches, recorded once as a Warp graph (CPU or CUDA) and
     replayed; where capture is not available the launches are simply issued again."""
 
-    def __init__(self, device: str, record: Callable[[], None], keep: tuple) -> None:
+    def __init__(self, device: str, record: Callable[[], None], keep: tuple, capture: bool = True) -> None:
         self.keep = keep  # arrays the graph points at must outlive it
         self.record = record
         self.graph = None
+        if not capture:
+            return
         try:
             with wp.ScopedCapture(device=device) as cap:
                 record()
@@ -297,12 +299,16 @@ class _Sequence:
 class Solver:
     """Explicit LS-DEM time integration of a `Model`.
 
-    ``dt`` None -> `stable_dt`; an explicit dt (s) overrides it. After a run, ``steps_per_s`` and
-    ``node_checks_per_s`` of the last run are attributes too.
+    ``dt`` None -> `stable_dt`; an explicit dt (s) overrides it. ``record_graphs`` False makes `run`
+    issue each chunk's launches from Python instead of replaying them as a recorded graph (same
+    results, bit for bit; for measuring what the graphs save, and for debugging a kernel). After a
+    run, ``steps_per_s`` and ``node_checks_per_s`` of the last run are attributes too.
     """
 
-    def __init__(self, model: Model, dt: float | None = None) -> None:
+    def __init__(self, model: Model, dt: float | None = None, record_graphs: bool = True) -> None:
         self.model = model
+        self.record_graphs: bool = bool(record_graphs)
+        """Replay `run`'s chunks as recorded graphs (False: issue the launches from Python)."""
         self.dt: float = float(dt) if dt is not None else self.stable_dt(model)
         if not (math.isfinite(self.dt) and self.dt > 0):
             raise UserError(f"dt must be a positive number of seconds, got {dt!r}")
@@ -705,7 +711,7 @@ class Solver:
                     a, b = b, a
                 self._launch_monitor(a)
 
-            seq = _Sequence(self.model.device, record, keep=(state, twin, cs))
+            seq = _Sequence(self.model.device, record, keep=(state, twin, cs), capture=self.record_graphs)
             self._seqs[key] = seq
         return seq
 
