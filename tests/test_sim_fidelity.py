@@ -19,7 +19,13 @@ import shapely
 from warpgrain.measure.packing import contact_degree, contacts_by_gap, placed_outlines
 from warpgrain.shape.grain import Grain
 from warpgrain.shape.levelset import polygon_signed_distance
-from warpgrain.shape.surface import cell_edge_ranges, exact_phi, vertex_pseudonormals
+from warpgrain.shape.surface import (
+    _cyclic_covers,
+    cell_edge_ranges,
+    cyclic_cover,
+    exact_phi,
+    vertex_pseudonormals,
+)
 from warpgrain.sim import Box, HalfPlane, Solver, get_preset
 from warpgrain.sim.scenes import c_grain, disk_grain, pluviation, scene
 from warpgrain.sim.solver import quiet
@@ -61,21 +67,22 @@ def test_engine_phi_is_the_polygon_distance_where_the_grid_is_not(grain):
     assert model.type_ls_error[0] >= err  # the screen's bound holds
 
 
-@pytest.mark.parametrize("seed", [0, 1])
-def test_exact_phi_and_candidate_edges_match_brute_force(seed):
+@pytest.mark.parametrize("seed,sub", [(0, 1), (1, 1), (2, 4)])
+def test_exact_phi_and_candidate_edges_match_brute_force(seed, sub):
     grain = c_grain()  # non-convex, with corners and reflex corners
     pts = near_surface_points(grain, 2000, 0.1, seed)
     phi, grad = exact_phi(grain.vertices, pts)
     np.testing.assert_allclose(phi, polygon_signed_distance(grain.vertices, pts), atol=1e-12)
     np.testing.assert_allclose(np.hypot(*grad.T), 1.0, atol=1e-9)
-    # the candidate edges of a point's cell contain its nearest edge
+    # the candidate edges of a point's cell (of the grid `sub` x finer) contain its nearest edge
     ls = grain.levelset
-    start, count = cell_edge_ranges(grain.vertices, ls, band=0.3)
-    ix = np.floor((pts[:, 0] - ls.origin[0]) / ls.spacing).astype(int)
-    iy = np.floor((pts[:, 1] - ls.origin[1]) / ls.spacing).astype(int)
+    start, count = cell_edge_ranges(grain.vertices, ls, band=0.3, subdivide=sub)
+    h = ls.spacing / sub
+    ix = np.floor((pts[:, 0] - ls.origin[0]) / h).astype(int)
+    iy = np.floor((pts[:, 1] - ls.origin[1]) / h).astype(int)
     v = grain.vertices
     V = len(v)
-    ny, nx = ls.values.shape
+    ny, nx = count.shape
     for p, i, j, f in zip(pts, ix, iy, phi, strict=True):
         if abs(f) > 0.2 or not (0 <= i < nx - 1 and 0 <= j < ny - 1):
             continue
@@ -86,6 +93,18 @@ def test_exact_phi_and_candidate_edges_match_brute_force(seed):
         t = np.clip(np.sum((p - a) * ab, axis=1) / np.sum(ab * ab, axis=1), 0.0, 1.0)
         d = np.min(np.hypot(*(p - a - t[:, None] * ab).T))
         assert d == pytest.approx(abs(f), abs=1e-12)
+
+
+def test_the_vectorised_cyclic_cover_is_cyclic_cover():
+    """`cell_edge_ranges` covers every cell's candidates at once: row by row it must be
+    `cyclic_cover` (including which of two equal largest gaps it leaves out)."""
+    rng = np.random.default_rng(3)
+    for V in (1, 2, 7, 40):
+        mask = rng.random((300, V)) < rng.uniform(0.05, 0.9, (300, 1))
+        mask[np.arange(300), rng.integers(0, V, 300)] = True  # at least one candidate per row
+        start, count = _cyclic_covers(mask)
+        for row, s, c in zip(mask, start, count, strict=True):
+            assert (s, c) == cyclic_cover(np.nonzero(row)[0], V)
 
 
 def test_a_light_contact_between_nodes_is_seen_with_its_polygon_depth():

@@ -99,32 +99,68 @@ def cell_edge_ranges(
     start .. start + count - 1 (mod V; edge e joins vertex e to vertex e + 1) contain the edge
     nearest to any point of the cell. Cells farther from the surface have count 0. Finer cells give
     shorter lists (the bound is |phi(centre)| + 2 x the cell's half-diagonal).
+
+    Cost: the distance is 1-Lipschitz, so a cell centre c is farther than ``band`` from the surface
+    wherever |phi(n)| - |c - n| > band at a corner n of its coarse cell; only the other centres
+    (a thin shell around the surface) are measured against every edge.
     """
     v = np.asarray(vertices, dtype=np.float64)
     V = len(v)
     ny0, nx0 = ls.values.shape
     sub = int(subdivide)
     ny, nx = sub * (ny0 - 1) + 1, sub * (nx0 - 1) + 1
-    h = ls.spacing / sub
+    h0 = ls.spacing
+    h = h0 / sub
     start = np.zeros((ny, nx), dtype=np.int32)
     count = np.zeros((ny, nx), dtype=np.int32)
-    jj, ii = np.meshgrid(np.arange(ny - 1), np.arange(nx - 1), indexing="ij")
-    centres = np.asarray(ls.origin) + (np.stack([ii.ravel(), jj.ravel()], axis=1) + 0.5) * h
     a, b = v, np.roll(v, -1, axis=0)
+    # distance of the coarse nodes (not ls.values: the bound must hold for these very vertices)
+    gj, gi = np.meshgrid(np.arange(ny0), np.arange(nx0), indexing="ij")
+    nodes = np.asarray(ls.origin) + np.stack([gi.ravel(), gj.ravel()], axis=1) * h0
+    node_d = np.concatenate([_segment_distance(nodes[k : k + 4096], a, b)[0].min(axis=1)
+                             for k in range(0, len(nodes), 4096)]).reshape(ny0, nx0)
+    jj, ii = np.meshgrid(np.arange(ny - 1), np.arange(nx - 1), indexing="ij")
+    cj, ci = jj.ravel(), ii.ravel()
+    centres = np.asarray(ls.origin) + (np.stack([ci, cj], axis=1) + 0.5) * h
+    lower = np.full(len(centres), -np.inf)
+    for dj in (0, 1):
+        for di in (0, 1):
+            nj, ni = cj // sub + dj, ci // sub + di
+            corner = np.asarray(ls.origin) + np.stack([ni, nj], axis=1) * h0
+            lower = np.maximum(lower, node_d[nj, ni] - np.hypot(*(centres - corner).T))
+    shell = np.nonzero(lower <= band)[0]
     rho = h / np.sqrt(2.0)
     step = max(1, (1 << 20) // max(V, 1))
-    for lo in range(0, len(centres), step):
-        c = centres[lo : lo + step]
-        dist, _ = _segment_distance(c, a, b)
+    for lo in range(0, len(shell), step):
+        rows = shell[lo : lo + step]
+        dist, _ = _segment_distance(centres[rows], a, b)
         near = dist.min(axis=1)
-        for r in np.nonzero(near <= band)[0]:
-            cand = np.nonzero(dist[r] <= near[r] + 2.0 * rho + 1e-12 * h)[0]
-            s, k = cyclic_cover(cand, V)
-            flat = lo + r
-            j, i = divmod(flat, nx - 1)
-            start[j, i] = s
-            count[j, i] = k
+        keep = near <= band
+        rows, dist, near = rows[keep], dist[keep], near[keep]
+        s_, k_ = _cyclic_covers(dist <= (near + 2.0 * rho + 1e-12 * h)[:, None])
+        start[cj[rows], ci[rows]] = s_
+        count[cj[rows], ci[rows]] = k_
     return start, count
+
+
+def _cyclic_covers(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """`cyclic_cover` of every row of a boolean (N, V) mask (each row with at least one True):
+    (start, count) int arrays (N,). Ties between equal largest gaps go to the first, as there."""
+    n_rows, V = mask.shape
+    if n_rows == 0:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    idx = np.arange(V)
+    big = 2 * V
+    # next_true[:, j]: the first True at or after column j (big if none)
+    next_true = np.minimum.accumulate(np.where(mask, idx, big)[:, ::-1], axis=1)[:, ::-1]
+    first = next_true[:, 0]
+    after = np.concatenate([next_true[:, 1:], np.full((n_rows, 1), big)], axis=1)
+    after = np.where(after >= big, first[:, None] + V, after)  # wrap around to the first True
+    gaps = np.where(mask, after - idx, -1)
+    k = np.argmax(gaps, axis=1)
+    rows = np.arange(n_rows)
+    gap = gaps[rows, k]
+    return after[rows, k] % V, V - gap + 1
 
 
 def bilinear_error_bound(vertices: np.ndarray, ls: LevelSet, band: float, samples_per_cell: int = 4) -> float:
