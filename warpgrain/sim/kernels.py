@@ -74,10 +74,12 @@ NPF = 16
 # ... and int fields
 PI_CNT, PI_FIRST, PI_LAST, PI_BEST, PI_SECOND = range(5)
 NPI = 5
-EDGE_SUB = 4
+EDGE_SUB = 8
 """The candidate-edge lists of the exact distance live on a grid EDGE_SUB x finer than the level
 set: a cell's list holds every edge within |phi(centre)| + 2 x its half-diagonal, so finer cells
-mean shorter lists (~3x fewer segment tests at 4 than at 1 for the 720-gon disk)."""
+mean shorter lists: 9.0, 6.2 and 4.5 edges per cell on average at 4, 8 and 16 for the 720-gon
+disk (5.9, 4.2, 3.2 for the 500-vertex convex library grain). 8: a settled 300-disk step -20 %,
+convex -8 %, non-convex -3 % against 4 (loaded box), for 4x the (small) per-type edge grid."""
 FAR = 3
 """Nodes at least this many indices from a patch's nearest-to-contact node lie beyond its refinement
 stencil (two on either side): the deepest of them is another hump's, if the patch has two."""
