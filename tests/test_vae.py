@@ -277,6 +277,16 @@ def test_cli_vae_commands(tiny_vae, tmp_path):
     assert len(json.loads(res.stdout)["z_L"]) == 20
 
 
+def test_training_verdict_names_what_makes_a_model_unusable():
+    from warpgrain.vae.train import verdict
+
+    assert verdict(0.96, 121, 121)[0]
+    ok, line = verdict(0.733, 0, 121)
+    assert not ok and "0.733 < 0.9" in line and "0/121" in line and "--epochs" in line
+    assert not verdict(0.97, 60, 121)[0] and verdict(0.97, 61, 121)[0]
+    assert not verdict(float("nan"), 121, 121)[0]
+
+
 def test_cli_vae_train_and_errors(tmp_path):
     from warpgrain.cli import app
 
@@ -286,8 +296,11 @@ def test_cli_vae_train_and_errors(tmp_path):
             "--epochs", "1", "--threads", "1", "--no-progress", "--export", str(tmp_path / "exported.pt")]
     res = runner.invoke(app, args)
     assert res.exit_code == 0, res.output
-    summary = json.loads(res.stdout[res.stdout.index("{"):])
+    summary = json.loads(res.stdout)  # stdout is the JSON summary alone (epoch lines on stderr)
     assert summary["finished"] and summary["n_images"] == 24 and summary["config"]["batch_size"] == 32
+    # one epoch on 24 images cannot make a usable model, and the user is told so
+    assert summary["usable"] is False and "not usable" in summary["verdict"]
+    assert "warning: model not usable" in res.stderr and "epoch 1/1" in res.stderr
     assert (out / "loss.png").exists() and (tmp_path / "exported.pt").exists()
     assert json.loads((tmp_path / "exported.json").read_text())["n_images"] == 24
     assert (tmp_path / "exported_loss.png").exists()

@@ -462,7 +462,9 @@ def vae_train(
                                 help="Also copy the finished bundle here (e.g. data/vae/vae.pt)."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
 ) -> None:
-    """Train the shape VAE (resumable: rerun the same command after a kill); print a JSON summary."""
+    """Train the shape VAE (resumable: rerun the same command after a kill); print a JSON summary
+    on stdout (epoch lines go to stderr) and a verdict line on stderr: usable, or a warning saying
+    why not (held-out IoU < 0.9 or fewer than half the 121 S-grid decodes valid)."""
     from warpgrain.vae.train import TrainConfig, train
 
     check_output_dir(out)
@@ -471,7 +473,10 @@ def vae_train(
     config = TrainConfig(sources=list(data), width=width, epochs=epochs, batch_size=batch_size, lr=lr,
                          beta=beta, kl_warmup=kl_warmup, held_out=held_out, seed=seed, flip_augment=flip,
                          threads=threads or None, progress=progress)
-    print_json(train(config, out, export=export))
+    summary = train(config, out, export=export)
+    print_json(summary)
+    if "verdict" in summary:
+        typer.echo(("verdict: " if summary["usable"] else "warning: model ") + summary["verdict"], err=True)
 
 
 @vae_app.command("eval")

@@ -29,6 +29,7 @@ import json
 import math
 import os
 import shutil
+import sys
 import time
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
@@ -300,7 +301,7 @@ def train(config: TrainConfig, out_dir: str | os.PathLike, export: str | os.Path
         plot_history(history, out / "loss.png")
         bar.write(f"epoch {epoch + 1}/{config.epochs}: train {history[-1]['train_loss']:.1f}, held-out "
                   f"{ev['loss']:.1f} (BCE {ev['recon']:.1f}, KL {ev['kl']:.1f}), IoU {ev['iou']:.4f}, "
-                  f"{epoch_s:.0f} s")
+                  f"{epoch_s:.0f} s", file=sys.stderr)  # stdout carries the JSON summary only
     bar.close()
 
     finished = end_epoch >= config.epochs
@@ -318,6 +319,28 @@ def train(config: TrainConfig, out_dir: str | os.PathLike, export: str | os.Path
     if export is not None:
         _copy_bundle(bundle_path, Path(export))
     return summary
+
+
+USABLE_IOU = 0.9
+"""Held-out mean IoU below which a trained model is reported as not usable (issue 15 asks >= 0.95
+of the shipped model; below 0.9 decoded grains lose their corners and necks)."""
+USABLE_S_GRID = 0.5
+"""Fraction of the 121 S-grid decodes that must be valid grains for the search plane to be usable."""
+
+
+def verdict(iou_mean: float, s_grid_valid: int, s_grid_total: int) -> tuple[bool, str]:
+    """Is a trained model fit for the search over the plane S? (usable, one line saying why)."""
+    numbers = f"held-out IoU {iou_mean:.3f}, {s_grid_valid}/{s_grid_total} S-grid decodes valid"
+    problems = []
+    if not iou_mean >= USABLE_IOU:
+        problems.append(f"held-out IoU {iou_mean:.3f} < {USABLE_IOU}")
+    if s_grid_valid < USABLE_S_GRID * s_grid_total:
+        problems.append(f"only {s_grid_valid}/{s_grid_total} S-grid decodes are valid grains "
+                        f"(< {USABLE_S_GRID:.0%})")
+    if not problems:
+        return True, f"usable: {numbers}"
+    return False, ("not usable for the search: " + "; ".join(problems)
+                   + ". Train longer (--epochs), on more grains (--data) or wider (--width)")
 
 
 def finish(model: ShapeVAEModel, train_images: np.ndarray, test_images: np.ndarray, config: TrainConfig,
@@ -342,6 +365,8 @@ def finish(model: ShapeVAEModel, train_images: np.ndarray, test_images: np.ndarr
         "s_grid_broken": {f"{a:+.1f},{b:+.1f}": d.reason for (a, b), d in zip(s_grid(), grid, strict=True)
                           if not d.valid},
     }
+    extra["usable"], extra["verdict"] = verdict(extra["held_out_iou_mean"], extra["s_grid_valid"],
+                                                extra["s_grid_total"])
     vae.meta = {**summary, **extra}
     vae.save(bundle_path)
     return extra
