@@ -131,3 +131,20 @@ def test_write_polygon_csv_onto_a_folder_leaves_no_temporary_file(tmp_path: Path
     with pytest.raises(UserError, match="is a folder"):
         write_polygon_csv(str(tmp_path / "adir"), square)
     assert sorted(os.listdir(tmp_path)) == ["adir"]
+
+
+def test_bare_command_prints_help_without_an_empty_error_line(monkeypatch, capsys) -> None:
+    from cli_helpers import run_cli
+
+    code, out, err = run_cli(monkeypatch, capsys)
+    assert "pluviate" in out and "study" in out  # the help
+    assert "error:" not in err and code != 0
+
+
+def test_study_ellipses_takes_the_aspect_flag_of_clone_and_sweep(monkeypatch, capsys) -> None:
+    """One vocabulary (issue 18 item 5): the aspect ratio is --A everywhere (--a is kept)."""
+    from cli_helpers import run_cli
+
+    for flag in ("--A", "--a"):
+        code, _, err = run_cli(monkeypatch, capsys, "study", "ellipses", flag, "0.5,x", "--n", "10")
+        assert code == 2 and err.strip() == "error: --A must be 2 comma-separated numbers, got '0.5,x'"

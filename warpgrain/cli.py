@@ -385,7 +385,8 @@ def study_rve_cmd(
 @study_app.command("ellipses")
 def study_ellipses_cmd(
     aspects: str = typer.Option(
-        "1.0,0.9,0.8,0.7,0.6,0.5,0.4,0.3", "--a", help="Aspect ratios, comma-separated."
+        "1.0,0.9,0.8,0.7,0.6,0.5,0.4,0.3", "--A", "--a",
+        help="Aspect ratios, comma-separated (--A as in clone and sweep; --a still works)."
     ),
     repeats: int = typer.Option(5, "--repeats", help="Pours per aspect ratio."),
     n: int = typer.Option(900, "--n", help="Grains per pour."),
@@ -416,7 +417,7 @@ def study_ellipses_cmd(
     check_output_dir(out)
     get_preset(preset)
     parts = [p for p in aspects.split(",") if p.strip()]
-    values = parse_floats(aspects, len(parts), "--a")
+    values = parse_floats(aspects, len(parts), "--A")
     summary = study_ellipses(
         out, aspects=values, repeats=repeats, n=n, preset=preset, seed=seed, box=_parse_box(box),
         rve_diameter=rve_diameter, t_max=t_max, device=device, progress=progress,
@@ -793,7 +794,9 @@ def main() -> None:
         # Usage errors (unknown option, bad type) are click exceptions; typer vendors click, so
         # recognise them by their interface rather than by an import.
         if hasattr(err, "format_message") and hasattr(err, "exit_code"):
-            typer.echo(f"error: {err.format_message()}", err=True)
+            message = err.format_message()
+            if message:  # a bare command group prints its help and has nothing more to say
+                typer.echo(f"error: {message}", err=True)
             sys.exit(err.exit_code)
         raise
 
