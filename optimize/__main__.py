@@ -241,9 +241,9 @@ def run(argv: list[str] | None = None) -> dict[str, Any]:
 
 def _check_vae(path: str | None) -> None:
     """Fail before any work when the VAE weights cannot be loaded (the message says how to fix it)."""
-    from optimize.objective import _load_vae
+    from warpgrain.vae.latent import load_vae
 
-    _load_vae(path)
+    load_vae(path)
 
 
 def _fmt(v: Any) -> str:

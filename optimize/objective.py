@@ -94,26 +94,14 @@ def objective_value(metrics: dict[str, Any], objective: str, weight: float = 0.5
 
 
 # =============================================================================== the real evaluator
-_MODEL_CACHE: dict[str, Any] = {}
-
-
-def _load_vae(path: str | None) -> Any:
-    """The pretrained VAE, loaded once per process (workers evaluate many points)."""
-    key = path or ""
-    if key not in _MODEL_CACHE:
-        from warpgrain.vae.latent import load_pretrained
-
-        _MODEL_CACHE[key] = load_pretrained(path) if path else load_pretrained()
-    return _MODEL_CACHE[key]
-
-
 def decode_point(z: np.ndarray, vae_path: str | None = None) -> Any:
     """Decode the point z (2,) of S into a `Grain` (sized at 0.045 m per pixel by the VAE).
 
     Raises `ShapeError` when the decoded image is no valid grain (pieces, holes, ...).
     """
-    model = _load_vae(vae_path)
-    return model.decode(subspace_point(float(z[0]), float(z[1])))
+    from warpgrain.vae.latent import load_vae  # once per process: workers decode many points
+
+    return load_vae(vae_path).decode(subspace_point(float(z[0]), float(z[1])))
 
 
 _ID_CACHE: dict[tuple[str, int, int], str] = {}

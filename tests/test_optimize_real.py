@@ -36,9 +36,9 @@ class EllipseDecoder:
 
 @pytest.fixture
 def ellipse_vae(monkeypatch):
-    import optimize.objective as objective
+    import warpgrain.vae.latent as latent
 
-    monkeypatch.setattr(objective, "_load_vae", lambda path=None: EllipseDecoder())
+    monkeypatch.setattr(latent, "load_vae", lambda path=None: EllipseDecoder())
 
 
 def test_real_search_tiny_scenes_writes_result_and_one_rrd_per_packing(tmp_path, ellipse_vae):

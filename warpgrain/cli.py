@@ -433,9 +433,9 @@ def _vae_weights_option() -> object:
 
 
 def _load_vae(weights: Path | None):  # -> warpgrain.vae.latent.ShapeVAE (torch-free import here)
-    from warpgrain.vae.latent import DEFAULT_WEIGHTS, load_pretrained
+    from warpgrain.vae.latent import load_vae
 
-    return load_pretrained(weights or DEFAULT_WEIGHTS)
+    return load_vae(weights)
 
 
 @vae_app.command("train")

@@ -278,6 +278,23 @@ def load_pretrained(path: str | os.PathLike = DEFAULT_WEIGHTS) -> ShapeVAE:
     return ShapeVAE(model, LatentPCA.from_tensors(bundle["pca"]), json.loads(bundle["meta"]))
 
 
+_LOADED: dict[tuple[str, int], ShapeVAE] = {}
+
+
+def load_vae(path: str | os.PathLike | None = None) -> ShapeVAE:
+    """`load_pretrained` (default: the shipped weights), once per process and version of the file
+    (its path and modification time): the CLI's commands and the optimiser's workers, which
+    decode many points, share this one loader."""
+    resolved = Path(path) if path else Path(DEFAULT_WEIGHTS)
+    try:
+        key = (str(resolved.resolve()), resolved.stat().st_mtime_ns)
+    except OSError:
+        return load_pretrained(resolved)  # missing or unreadable: load_pretrained says so
+    if key not in _LOADED:
+        _LOADED[key] = load_pretrained(resolved)
+    return _LOADED[key]
+
+
 # =============================================================================== subspace S
 def subspace_point(z3: float, z4: float, latent_dim: int = 20) -> np.ndarray:
     """The point (0, -4, z3, z4, 0, ..., 0) of S: (latent_dim,) float64 z_L."""
