@@ -77,7 +77,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--preset",
         default=DEFAULT_PRESET,
-        help=f"simulation preset: paper or fast (default {DEFAULT_PRESET})",
+        help=f"simulation preset: paper or fast (default {DEFAULT_PRESET}: a search compares dozens of "
+        "pours with each other; the commands that measure one packing default to paper)",
     )
     p.add_argument(
         "--seed", type=int, default=0, help="seed of the search and of every pluviation (default 0)"
