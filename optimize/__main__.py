@@ -26,7 +26,8 @@ DEFAULT_N = 150
 default pour costs 16-33 CPU s (most run into the 30 s cap of `DEFAULT_T_MAX`), so 30 evaluations
 on 2 workers take about 8-9 minutes plus start-up."""
 DEFAULT_PRESET = "fast"
-"""Simulation preset of the default run (the paper's parameters: ``paper``)."""
+"""Simulation preset of the default run: a search compares dozens of pours with each other (the
+commands that measure one packing default to ``paper``, the paper's parameters)."""
 DEFAULT_BUDGET = 30
 """Evaluations of the default search (the benchmark's search needs 8-15 to come within 1% of the
 grid's best on smooth surfaces; the rest absorbs measurement noise)."""
