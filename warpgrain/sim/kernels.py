@@ -74,12 +74,15 @@ NPF = 16
 # ... and int fields
 PI_CNT, PI_FIRST, PI_LAST, PI_BEST, PI_SECOND = range(5)
 NPI = 5
-EDGE_SUB = 8
+EDGE_SUB = 4
 """The candidate-edge lists of the exact distance live on a grid EDGE_SUB x finer than the level
 set: a cell's list holds every edge within |phi(centre)| + 2 x its half-diagonal, so finer cells
 mean shorter lists: 9.0, 6.2 and 4.5 edges per cell on average at 4, 8 and 16 for the 720-gon
-disk (5.9, 4.2, 3.2 for the 500-vertex convex library grain). 8: a settled 300-disk step -20 %,
-convex -8 %, non-convex -3 % against 4 (loaded box), for 4x the (small) per-type edge grid."""
+disk (5.9, 4.2, 3.2 for the 500-vertex convex library grain). 8 was faster (settled 300-grain step:
+disk -20 %, convex -8 %, non-convex -3 %; code 93f7a4d) but moves where the exact distance hands
+over to the bilinear one (the band's edge), and tests/test_sim_stability.py's elastic gas (k = 1e7,
+penetrations near that edge) then drifted by 1.5 % instead of < 1 %: back to 4 until the hand-over
+is continuous."""
 FAR = 3
 """Nodes at least this many indices from a patch's nearest-to-contact node lie beyond its refinement
 stencil (two on either side): the deepest of them is another hump's, if the patch has two."""
