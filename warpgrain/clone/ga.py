@@ -19,7 +19,8 @@ DEAP supplies the individuals, fitness, toolbox and hall of fame. The operators 
 registered in the toolbox, for two reasons: DEAP's stock operators draw from the global `random`
 module (we want one seeded `numpy` stream per call that neither reads nor disturbs global state),
 and the cost of all changed individuals of a generation is computed in ONE batched call of the
-shape module (`batch_spline`, `batch_descriptors`, `batch_self_intersects`, `batch_bottleneck`).
+shape module (`batch_spline`, `batch_descriptors` (which also reports `batch_self_intersects`),
+`batch_bottleneck`).
 Individuals that no operator changed keep their (valid) DEAP fitness, so they are never re-costed.
 
 The descriptors reported for the result are ``describe(grain)`` of the returned grain itself, and
@@ -259,7 +260,7 @@ def curve_costs(curves: np.ndarray, target: tuple[float, float, float], params: 
     A = np.asarray(d["A"], dtype=np.float64)
     n_sharp = np.asarray(d["n_sharp"]).astype(np.int64)
     area = np.abs(np.asarray(d["area"], dtype=np.float64))
-    si = np.asarray(validity.batch_self_intersects(curves), dtype=bool)
+    si = np.asarray(d["self_intersects"], dtype=bool)  # batch_self_intersects, found with the hull
     # The paper's distance 7 holds at area 300; scale it with the shape's size (B,).
     threshold = params.bottleneck_distance * np.sqrt(area / params.start_area)
     threshold = np.where(np.isfinite(threshold), threshold, 0.0)
@@ -360,14 +361,19 @@ def _clone(ind: np.ndarray) -> np.ndarray:
     """Copy an individual with its fitness (cheaper than DEAP's default deepcopy)."""
     new = np.ndarray.copy(ind).view(Individual)
     new.fitness = creator.WarpgrainFitnessMin()
-    if ind.fitness.valid:
-        new.fitness.values = ind.fitness.values
+    # The weighted values themselves: what setting ``values`` would store (cost * -1, exact).
+    new.fitness.wvalues = ind.fitness.wvalues
     return new
+
+
+def _costs(population: list) -> np.ndarray:
+    """The costs (B,) of evaluated individuals: -wvalues, which is ``fitness.values`` (weight -1)."""
+    return -np.array([ind.fitness.wvalues[0] for ind in population])
 
 
 def _select_pairwise(population: list, k: int, rng: np.random.Generator, size: int) -> list:
     """Tournament selection: ``k`` winners, each the lowest-cost of ``size`` random individuals."""
-    costs = np.array([ind.fitness.values[0] for ind in population])
+    costs = _costs(population)
     entrants = rng.integers(len(population), size=(k, size))
     winners = entrants[np.arange(k), np.argmin(costs[entrants], axis=1)]
     return [population[i] for i in winners]
@@ -410,9 +416,19 @@ def _evaluate(
     todo = [ind for ind in individuals if not ind.fitness.valid]
     if not todo:
         return 0
-    stack = np.stack([np.asarray(ind) for ind in todo])  # (n, K, 2) polar
-    uniq, inverse = np.unique(stack.reshape(len(todo), -1), axis=0, return_inverse=True)
-    uniq = uniq.reshape(-1, *stack.shape[1:])
+    # Identical individuals (equal values; + 0.0 makes -0.0 and 0.0 one key) are costed once, in
+    # order of first appearance (each shape's cost does not depend on the others in the batch).
+    first: dict[bytes, int] = {}
+    rows: list[np.ndarray] = []
+    inverse: list[int] = []
+    for ind in todo:
+        key = (np.asarray(ind) + 0.0).tobytes()
+        j = first.get(key)
+        if j is None:
+            j = first[key] = len(rows)
+            rows.append(np.asarray(ind))
+        inverse.append(j)
+    uniq = np.stack(rows)  # (n, K, 2) polar
     cart = polar_to_cartesian(uniq)
     try:
         costs = population_costs(cart, target, params).cost
@@ -425,7 +441,7 @@ def _evaluate(
                 costs[k] = population_costs(cart[k : k + 1], target, params).cost[0]
             except ShapeError:
                 costs[k] = INVALID_COST
-    for ind, j in zip(todo, np.asarray(inverse).reshape(-1), strict=True):
+    for ind, j in zip(todo, inverse, strict=True):
         ind.fitness.values = (float(costs[j]),)
     return len(uniq)
 
@@ -502,7 +518,7 @@ def clone(
                 del offspring[i].fitness.values
         evaluations += _evaluate(offspring, target, params)
         population = offspring
-        hof.update([min(population, key=lambda ind: ind.fitness.values[0])])
+        hof.update([population[int(np.argmin(_costs(population)))]])  # the first of the best
 
     if verified is None:
         try:

@@ -383,15 +383,15 @@ class LibraryStore:
 
 # ============================================================================ building
 def code_fingerprint() -> str:
-    """Short hash of the source that decides a grain and its descriptors (the GA, descriptors,
-    validity, Grain). A library resumed under a different fingerprint may mix results of two codes;
-    `verify_library` brings its rows to the current one."""
+    """Short hash of the source that decides a grain and its descriptors (the GA, descriptors and
+    their Warp kernels, validity, Grain). A library resumed under a different fingerprint may mix
+    results of two codes; `verify_library` brings its rows to the current one."""
     import hashlib
     import importlib
 
     h = hashlib.sha256()
-    for name in ("warpgrain.clone.ga", "warpgrain.shape.descriptors", "warpgrain.shape.validity",
-                 "warpgrain.shape.grain"):
+    for name in ("warpgrain.clone.ga", "warpgrain.shape.descriptors", "warpgrain.shape._kernels",
+                 "warpgrain.shape.validity", "warpgrain.shape.grain"):
         mod = importlib.import_module(name)
         with open(mod.__file__, "rb") as f:  # type: ignore[arg-type]
             h.update(f.read())

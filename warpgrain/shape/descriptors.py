@@ -76,17 +76,25 @@ centre found to the polygon, so it is a true inscribed circle. Measured against
 shapely.maximum_inscribed_circle on thousands of random GA-like curves: never more than 1e-3 below
 it, typically 1e-4 (see tests/test_descriptors.py).
 
-Speed. The GA costs 50 curves of 500 points per generation. The all-pairs inner loops (shrinking-ball
-curvatures, centre-to-polygon distances, convex hulls) run as compiled NVIDIA Warp CPU kernels
-(`warpgrain.shape._kernels`; one thread, compiled once into Warp's kernel cache); everything else is
-vectorised numpy over the batch, with no Python loop over individuals. `batch_hull_area_numpy` keeps
-a pure-numpy hull as the reference the tests compare the kernel with.
+Speed (issue 15: the cost of a population is the GA's whole budget). The GA costs about 30 new curves
+of 500 points per generation. Per curve, the work runs in compiled NVIDIA Warp CPU kernels
+(`warpgrain.shape._kernels`; one thread, compiled once into Warp's kernel cache): centring, the
+spline solve, the area moments, arc-length resampling, the self-intersection test, the convex hull
+(Melkman's linear algorithm where the curve is simple), the whole inscribed-circle search and the
+bisection for the smoothing width; numpy keeps the FFTs, curvature and corner counts, a few calls
+per batch. Every kernel repeats numpy's (and LAPACK's) floating-point operations in the same order,
+numpy's pairwise sums included, and every shortcut in them is a bound that only skips work whose
+result could not matter (a run of constraint points that cannot beat the best ball so far, a chain
+of edges that cannot hold a nearer edge, a tangent place that cannot be the best one, a smoothing
+decision that is clear by a margin), so R, C and A are those of the plain algorithm above to the
+bit; tests/test_descriptors_fast.py compares them with a frozen copy of the code before these
+kernels. `batch_hull_area_numpy` keeps a pure-numpy hull as the reference the tests compare the
+kernel with.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import lapack
 from scipy.ndimage import minimum_filter1d
 
 from warpgrain.shape.grain import Grain, ShapeError, _check_vertices, polygon_area
@@ -128,73 +136,42 @@ DESCRIPTOR_KEYS = ("R", "C", "A", "area", "r_max", "n_corners")
 
 
 # =============================================================================== batched spline
-def _spline_system(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The periodic C2 cubic spline through closed curves ``points`` (B, K, 2), parametrised by
-    cumulative chord length.
+class _Spline:
+    """The periodic C2 cubic splines through closed curves ``points`` (B, K, 2), parametrised by
+    cumulative chord length: chords ``delta`` (B, K, 2) = p_{i+1} - p_i, chord lengths ``h`` (B, K),
+    and segment coefficients: segment i is
+    p_i + c1_i u + c2_i u^2 + c3_i u^3 for u in [0, h_i] (``c1`` is the first derivative at the knot).
+    The B cyclic tridiagonal systems are solved in one Warp kernel (`_kernels.spline_fit`)."""
 
-    Returns ``delta`` (B, K, 2) = p_{i+1} - p_i, chord lengths ``h`` (B, K) and the second derivatives
-    ``m`` (B, K, 2) at the knots. The B cyclic tridiagonal systems are solved as ONE tridiagonal
-    system of size B*K (LAPACK gtsv, blocks decoupled) plus a Sherman-Morrison correction per block
-    for the two periodic corner entries.
-    """
-    B, K, _ = points.shape
-    if K < 3:
-        raise ShapeError(f"a closed spline needs at least 3 points per curve, got {K}")
-    delta = np.roll(points, -1, axis=1) - points
-    h = np.hypot(delta[..., 0], delta[..., 1])
-    # Coincident consecutive points would divide by zero; a tiny chord keeps the solve finite (the
-    # curve just has a cusp there, which the validity checks and the corner count then see).
-    floor = 1e-12 * np.maximum(h.mean(axis=1, keepdims=True), np.finfo(float).tiny)
-    h = np.maximum(h, floor)
-    hp = np.roll(h, 1, axis=1)  # h_{i-1}
-    slope = delta / h[..., None]
-    rhs = 6.0 * (slope - np.roll(slope, 1, axis=1))
-    diag = 2.0 * (hp + h)
-    corner = h[:, -1]  # A[0, K-1] = A[K-1, 0] = h_{K-1}
-    gamma = -diag[:, 0]
-    d_mod = diag.copy()
-    d_mod[:, 0] -= gamma
-    d_mod[:, -1] -= corner * corner / gamma
-    off = h.copy()
-    off[:, -1] = 0.0  # decouple consecutive blocks
-    off = off.ravel()[:-1]
-    u = np.zeros((B, K))
-    u[:, 0] = gamma
-    u[:, -1] = corner
-    b = np.concatenate([rhs, u[..., None]], axis=2).reshape(B * K, 3)
-    _, _, _, x, info = lapack.dgtsv(off.copy(), d_mod.ravel(), off.copy(), b)
-    if info != 0:
-        raise ShapeError("spline system is singular; the curve has coincident points")
-    x = x.reshape(B, K, 3)
-    y, z = x[..., :2], x[..., 2]
-    ratio = corner / gamma
-    vy = y[:, 0, :] + ratio[:, None] * y[:, -1, :]
-    vz = z[:, 0] + ratio * z[:, -1]
-    m = y - z[..., None] * (vy / (1.0 + vz)[:, None])[:, None, :]
-    return delta, h, m
+    def __init__(self, points: np.ndarray) -> None:
+        from warpgrain.shape import _kernels
 
+        B, K, _ = points.shape
+        if K < 3:
+            raise ShapeError(f"a closed spline needs at least 3 points per curve, got {K}")
+        self.p = points
+        self.delta = np.roll(points, -1, axis=1) - points
+        h = np.hypot(self.delta[..., 0], self.delta[..., 1])
+        # Coincident consecutive points would divide by zero; a tiny chord keeps the solve finite (the
+        # curve just has a cusp there, which the validity checks and the corner count then see).
+        floor = 1e-12 * np.maximum(h.mean(axis=1, keepdims=True), np.finfo(float).tiny)
+        self.h = np.maximum(h, floor)
+        self.c1, self.c2, self.c3, bad = _kernels.spline_fit(points, self.delta, self.h)
+        if bad.any():
+            raise ShapeError("spline system is singular; the curve has coincident points")
 
-def _spline_coefficients(points: np.ndarray, delta: np.ndarray, h: np.ndarray, m: np.ndarray) -> np.ndarray:
-    """Per-segment polynomial coefficients (4, 2, B * K): segment i of curve b is
-    c0 + c1 u + c2 u^2 + c3 u^3 for u in [0, h_i], flattened row-major over (b, i). Coordinates
-    lead and segments trail, so that evaluation runs numpy's inner loops over long axes."""
-    m1 = np.roll(m, -1, axis=1)
-    hh = h[..., None]
-    slope = delta / hh - hh * (2.0 * m + m1) / 6.0
-    coef = np.stack([points, slope, 0.5 * m, (m1 - m) / (6.0 * hh)])  # (4, B, K, 2)
-    return np.ascontiguousarray(coef.transpose(0, 3, 1, 2).reshape(4, 2, -1))
+    def evaluate(self, seg: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Points (B, Q, 2) at local parameter ``u`` (B, Q) on segments ``seg`` (B, Q) int."""
+        take = lambda c: np.take_along_axis(c, seg[..., None], axis=1)  # noqa: E731
+        uu = u[..., None]
+        return take(self.p) + uu * (take(self.c1) + uu * (take(self.c2) + uu * take(self.c3)))
 
+    def sample(self, n: int) -> np.ndarray:
+        """``n`` points (B, n, 2) uniform in the chord-length parameter, the first at knot 0."""
+        from warpgrain.shape import _kernels
 
-def _spline_eval(coef: np.ndarray, K: int, seg: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Position and first derivative (B, ..., 2) at local parameter ``u`` (B, ...) on segment
-    ``seg`` (B, ...) int of the splines whose `_spline_coefficients` are ``coef`` (K knots each)."""
-    B = seg.shape[0]
-    base = (np.arange(B) * K).reshape((B,) + (1,) * (seg.ndim - 1))
-    c0, c1, c2, c3 = coef[:, :, (seg + base).ravel()]  # one gather: 4 x (2, Q)
-    uu = u.ravel()
-    pos = c0 + uu * (c1 + uu * (c2 + uu * c3))
-    d1 = c1 + uu * (2.0 * c2 + 3.0 * uu * c3)
-    return np.moveaxis(pos, 0, -1).reshape(seg.shape + (2,)), np.moveaxis(d1, 0, -1).reshape(seg.shape + (2,))
+        total = self.h.sum(axis=1)
+        return _kernels.spline_sample(self.p, self.h, self.c1, self.c2, self.c3, total / int(n), int(n))
 
 
 def batch_spline(control_points: np.ndarray, n: int = N_POINTS) -> np.ndarray:
@@ -210,34 +187,28 @@ def batch_spline(control_points: np.ndarray, n: int = N_POINTS) -> np.ndarray:
         raise ShapeError(f"control points must be a (B, K, 2) array, got shape {cp.shape}")
     if not np.all(np.isfinite(cp)):
         raise ShapeError("control points contain NaN or infinite values")
-    B, K, _ = cp.shape
-    delta, h, m = _spline_system(cp)
-    t = np.concatenate([np.zeros((B, 1)), np.cumsum(h, axis=1)[:, :-1]], axis=1)  # knot parameters
-    total = h.sum(axis=1)
-    s = np.arange(int(n))[None, :] * (total / int(n))[:, None]  # as np.linspace(0, T, n, endpoint=False)
-    # One searchsorted for all rows: shift row b by b * (2 max T + 1) so the rows do not overlap.
-    shift = (np.arange(B) * (2.0 * total.max() + 1.0))[:, None]
-    flat = np.searchsorted((t + shift).ravel(), (s + shift).ravel(), side="right") - 1
-    seg = np.clip(flat.reshape(B, -1) - np.arange(B)[:, None] * K, 0, K - 1)
-    u = s - np.take_along_axis(t, seg, axis=1)
-    pos, _ = _spline_eval(_spline_coefficients(cp, delta, h, m), K, seg, u)
-    return pos
+    return _Spline(cp).sample(int(n))
 
 
 # =============================================================================== batched geometry
 def _moments(p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Signed area (B,), central second moments ixx, iyy, ixy (B,) of closed polygons (B, M, 2) whose
-    vertices are already centred near the origin; the moments have the sign of the area."""
-    x, y = p[..., 0], p[..., 1]
-    xn, yn = np.roll(x, -1, axis=1), np.roll(y, -1, axis=1)
-    cross = x * yn - xn * y
-    area = 0.5 * cross.sum(axis=1)
+    vertices are already centred near the origin; the moments have the sign of the area.
+
+    With x, y the vertices and xn, yn the next ones, cross = x yn - xn y, the row sums S of cross,
+    (x + xn) cross, (y + yn) cross, (x^2 + x xn + xn^2) cross, (y^2 + y yn + yn^2) cross and
+    (x yn + 2 x y + 2 xn yn + xn y) cross (one Warp kernel, summed as numpy sums) give area = S / 2,
+    the centroid, and the moments about it."""
+    from warpgrain.shape import _kernels
+
+    s = _kernels.moment_sums(p)
+    area = 0.5 * s[:, 0]
     with np.errstate(divide="ignore", invalid="ignore"):
-        cx = ((x + xn) * cross).sum(axis=1) / (6.0 * area)
-        cy = ((y + yn) * cross).sum(axis=1) / (6.0 * area)
-    ixx = ((x * x + x * xn + xn * xn) * cross).sum(axis=1) / 12.0 - area * cx * cx
-    iyy = ((y * y + y * yn + yn * yn) * cross).sum(axis=1) / 12.0 - area * cy * cy
-    ixy = ((x * yn + 2 * x * y + 2 * xn * yn + xn * y) * cross).sum(axis=1) / 24.0 - area * cx * cy
+        cx = s[:, 1] / (6.0 * area)
+        cy = s[:, 2] / (6.0 * area)
+    ixx = s[:, 3] / 12.0 - area * cx * cx
+    iyy = s[:, 4] / 12.0 - area * cy * cy
+    ixy = s[:, 5] / 24.0 - area * cx * cy
     return area, ixx, iyy, ixy
 
 
@@ -355,211 +326,40 @@ def _inside(c: np.ndarray, p: np.ndarray) -> np.ndarray:
     return (np.count_nonzero(straddle & (px < xc), axis=2) % 2) == 1
 
 
-class _Spline:
-    """The periodic chord-length cubic spline through closed curves (B, M, 2), evaluable at
-    fractional sample indices (index k + f is the parameter t_k + f h_k)."""
-
-    def __init__(self, points: np.ndarray) -> None:
-        self.p = points
-        self.delta, self.h, self.m = _spline_system(points)
-        self.coef = _spline_coefficients(points, self.delta, self.h, self.m)
-
-    def knot_derivatives(self) -> tuple[np.ndarray, np.ndarray]:
-        """First and second derivatives (B, M, 2) of the spline at its knots (the points)."""
-        m1 = np.roll(self.m, -1, axis=1)
-        d1 = self.delta / self.h[..., None] - self.h[..., None] * (2.0 * self.m + m1) / 6.0
-        return d1, self.m
-
-    def at(self, s: np.ndarray, orient: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Point and inward unit normal (B, ..., 2) at fractional indices ``s`` (B, ...); ``orient``
-        (B,) is +1 for counter-clockwise curves, -1 for clockwise ones."""
-        B, M = self.p.shape[:2]
-        shape = s.shape
-        s2 = s.reshape(B, -1)
-        k = np.floor(s2)
-        f = s2 - k
-        k = k.astype(np.int64) % M
-        u = f * self.h.ravel()[(k + (np.arange(B) * M)[:, None]).ravel()].reshape(k.shape)
-        pos, d1 = _spline_eval(self.coef, M, k, u)
-        d1 = d1 / np.linalg.norm(d1, axis=-1, keepdims=True)
-        nrm = orient[:, None, None] * np.stack([-d1[..., 1], d1[..., 0]], axis=-1)
-        return pos.reshape(shape + (2,)), nrm.reshape(shape + (2,))
+def _knot_normals(d1: np.ndarray, orient: np.ndarray, speed: np.ndarray) -> np.ndarray:
+    """Inward unit normals (B, n, 2) at knots with first derivatives ``d1`` (B, n, 2) of lengths
+    ``speed`` (B, n)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tangent = d1 / speed[..., None]
+    return orient[:, None, None] * np.stack([-tangent[..., 1], tangent[..., 0]], axis=-1)
 
 
-def _ball_curvature_matrix(pi: np.ndarray, ni: np.ndarray, pj: np.ndarray, tol2: np.ndarray) -> np.ndarray:
-    """Inverse shrinking-ball radii (B, Q, J) for tangent points pi with inward normals ni (B, Q, 2)
-    and constraint points pj (B, J, 2): (2 n.d - tol) / |d|^2 with d = pj - pi, the curvature of
-    the circle tangent at pi through pj. Non-positive where pj is behind the tangent line (no
-    constraint). Written with matrix products, |d|^2 = |pi|^2 + |pj|^2 - 2 pi.pj (on centred
-    curves float64 keeps the cancellation at ~1e-12 relative). ``tol2`` (B,), the square of a length
-    ~1e-10 of the size, keeps the tangent point itself (0/0 up to round-off) from counting.
-    Inverse radii, rather than radii, so that no inf is ever produced (numpy's inf/NaN paths are
-    several times slower)."""
-    pjt = np.swapaxes(pj, 1, 2)
-    num = (np.einsum("bqk,bqk->bq", pi, pi)[..., None] - 2.0 * np.matmul(pi, pjt)) + np.einsum(
-        "bjk,bjk->bj", pj, pj
-    )[:, None]
-    tol = np.sqrt(tol2)
-    den = np.matmul(2.0 * ni, pjt) - (2.0 * np.einsum("bqk,bqk->bq", ni, pi) + tol[:, None])[..., None]
-    return den / np.maximum(num, tol2[:, None, None])
-
-
-def _ball_curvature(pi: np.ndarray, ni: np.ndarray, pj: np.ndarray, tol: np.ndarray) -> np.ndarray:
-    """`_ball_curvature_matrix` with batch shape (B, C): pi, ni (B, C, S, 2) and pj (B, C, J, 2) ->
-    (B, C, S, J). Direct differences (these arrays are small)."""
-    dx = pj[..., None, :, 0] - pi[..., :, None, 0]
-    dy = pj[..., None, :, 1] - pi[..., :, None, 1]
-    t = tol[:, None, None, None]
-    den = 2.0 * (ni[..., :, None, 0] * dx + ni[..., :, None, 1] * dy) - t
-    return den / (dx * dx + dy * dy + t * t)
-
-
-def _pair_curvature(pi: np.ndarray, ni: np.ndarray, pj: np.ndarray, tol: np.ndarray) -> np.ndarray:
-    """Inverse shrinking-ball radius (B, Q) for matched tangent/constraint pairs (B, Q, 2)."""
-    dx, dy = pj[..., 0] - pi[..., 0], pj[..., 1] - pi[..., 1]
-    t = tol[:, None]
-    return (2.0 * (ni[..., 0] * dx + ni[..., 1] * dy) - t) / (dx * dx + dy * dy + t * t)
-
-
-def _ball_max(
-    pt: np.ndarray, nn: np.ndarray, pj: np.ndarray, tol: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Largest inverse shrinking-ball radius over the constraint points, and which point, for
-    tangent points pt with normals nn (B, C, S, 2) against pj (B, J, 2) (shared by the C
-    candidates) or (B, C, J, 2): two (B, C, S) arrays. One Warp kernel (`_kernels.ball_max`)."""
+def _geometry(
+    spline: _Spline, orient: np.ndarray, normals: np.ndarray | None, hull: bool
+) -> dict[str, np.ndarray]:
+    """`_kernels.analyse` of centred curves: resampled points and perimeter; r_max and centre (the
+    shrinking-ball search of the module docstring) when ``normals`` are given; self-intersection
+    and convex-hull area when ``hull``."""
     from warpgrain.shape import _kernels
-
-    B, C, S, _ = pt.shape
-    if pj.ndim == 3:
-        k, j = _kernels.ball_max(pt.reshape(B, C * S, 2), nn.reshape(B, C * S, 2), pj, tol)
-    else:
-        k, j = _kernels.ball_max(
-            pt.reshape(B * C, S, 2), nn.reshape(B * C, S, 2), pj.reshape(B * C, -1, 2), np.repeat(tol, C)
-        )
-    return k.reshape(B, C, S), j.reshape(B, C, S)
-
-
-def _best_tangent(
-    spline: _Spline,
-    orient: np.ndarray,
-    pj: np.ndarray,
-    tol: np.ndarray,
-    s: np.ndarray,
-    half: float,
-    steps: int,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Search tangent positions ss = s + linspace(-half, half, steps) (s: (B, C) fractional indices)
-    for the largest ball against constraint points ``pj`` (B, C, J, 2), or (B, J, 2) shared by all
-    candidates.
-
-    Returns the best s (B, C), its inverse radius (B, C) and the index into J of the binding point
-    at every searched position (B, C, steps), with the best position's index at ``steps // 2`` of a
-    recentred copy: ``binding[..., 0:3]`` are the binding points at best - 1 step, best, best + 1."""
-    ss = s[..., None] + np.linspace(-half, half, steps)  # (B, C, S)
-    pt, nn = spline.at(ss, orient)
-    k, bind = _ball_max(pt, nn, pj, tol)  # (B, C, S)
-    k = np.where(k > 0.0, k, np.inf)  # <= 0: no constraint at all (degenerate), never the best
-    best = np.argmin(k, axis=-1)[..., None]
-    near = np.clip(best + np.array([-1, 0, 1]), 0, steps - 1)
-    return (
-        np.take_along_axis(ss, best, axis=-1)[..., 0],
-        np.take_along_axis(k, best, axis=-1)[..., 0],
-        np.take_along_axis(bind, near, axis=-1),
-    )
-
-
-def _inscribed(spline: _Spline, orient: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Radius (B,) and centre (B, 2) of the largest circle in each polygon ``spline.p``; see
-    `batch_inscribed_radius`."""
-    from warpgrain.shape import _kernels
+    from warpgrain.shape.validity import CHAIN, batch_self_intersects
 
     p = spline.p
     B, M, _ = p.shape
     tol = 1e-10 * np.sqrt(np.einsum("bmk,bmk->b", p, p) / M)  # length scale of round-off
-    si = max(1, M // 50)
-    sj = max(1, M // 125)
-    I = np.arange(0, M, si)
-    J = np.arange(0, M, sj)
-    k_i, ja = _ball_max(p[:, None, I], normals[:, None, I], p[:, J], tol)  # (B, 1, nI)
-    k_i, ja = k_i[:, 0], ja[:, 0]
-    r_i = np.where(k_i > 0.0, 1.0 / np.where(k_i > 0.0, k_i, 1.0), 0.0)
-    # Score each gap between coarse tangent points i and i+1. The ball is bound by the point that
-    # binds at i (A) or the one that binds at i+1 (B); with the inverse radii against A and B taken
-    # as linear across the gap, the largest ball in the gap is where they cross. Where the binding
-    # point jumps (a third contact), that peak can be narrow and far above both ends.
-    nI = len(I)
-    rows = np.arange(B)[:, None]
-    i1 = np.broadcast_to((np.arange(nI) + 1) % nI, (B, nI))
-    jb = np.roll(ja, -1, axis=1)
-    ka0, kb1 = k_i, np.roll(k_i, -1, axis=1)
-    pI, nrmI = p[:, I], normals[:, I]
-    pJ = p[:, J]
-    kb0 = _pair_curvature(pI, nrmI, pJ[rows, jb], tol)  # tangent i against what binds at i + 1
-    ka1 = _pair_curvature(pI[rows, i1], nrmI[rows, i1], pJ[rows, ja], tol)  # and i + 1 against i's
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = (kb0 - ka0) / ((ka1 - ka0) - (kb1 - kb0))
-        kx = ka0 + (ka1 - ka0) * t
-        est = np.where((t >= 0.0) & (t <= 1.0) & (kx > 0.0), 1.0 / kx, 0.0)
-    r1 = np.roll(r_i, -1, axis=1)
-    sampled = np.maximum(r_i, r1)
-    score = np.maximum(sampled, est)
-    at = np.where(est >= sampled, t, np.where(r_i >= r1, 0.0, 1.0))  # place in the gap
-    # Four candidate gaps from distinct places: the three best by the crossing estimate, and the
-    # best by sampled radius (never an overestimate; it matters on a plateau along parallel sides,
-    # where crossing estimates near the ends overshoot).
-    idx = np.arange(nI)[None, :]
-    picks = []
-    taken = np.zeros((B, nI), dtype=bool)
-    for sc in (score, score, score, sampled):
-        k = np.argmax(np.where(taken, -1.0, sc), axis=1)
-        picks.append(k)
-        d = np.abs(idx - k[:, None])
-        taken |= np.minimum(d, nI - d) <= 2
-    cand = np.stack(picks, axis=1)  # (B, 4) gaps
-    pos = np.where(np.arange(4) < 3, np.take_along_axis(at, cand, axis=1), 0.5)
-    s = (I[cand] + si * pos).astype(np.float64)
-    rows3 = np.arange(B)[:, None, None]
-    # Fine 1: tangent points every sample over +-si, against every sj-th point (all of the
-    # boundary, so no constraining place is missed; the coarse spacing overestimates by its sagitta).
-    pj = p[:, J]
-    s, k1, bind = _best_tangent(spline, orient, pj, tol, s, float(si), 2 * si + 1)
-    # All four go on: a peak narrower than fine 1's step (a circle touching three places, one of
-    # them sharply curved) can rank low here and still be the largest.
-    # Their centres are inscribed-circle candidates already (a plateau, e.g. between parallel
-    # sides, is best left where fine 1 put it: windows there can mislead the finer searches).
-    pt, nn = spline.at(s, orient)
-    centres = pt + np.where(np.isfinite(k1), 1.0 / k1, 0.0)[..., None] * nn
-    window = np.arange(-2 * sj, 2 * sj + 1)
-    own = 2 * sj + 2
-    best_dist, _, inside = _kernels.centre_distance(p, centres, s, own)
-    best_dist = np.where(inside, best_dist, 0.0)
-    best_centre = centres
-    # Fine 2-4 against full-resolution windows about the points that bind the balls at the best
-    # position and its neighbours (the ones the ball meets as its tangent point moves). The exact
-    # distance of the centre to the polygon is the radius; the polygon's nearest place to the
-    # centre (away from the tangent point) then joins the windows and fine 2-4 run again, which
-    # catches a constraint that fell between the windows.
-    jf = (J[bind][..., None] + window).reshape(B, cand.shape[1], -1) % M
-    for sweep in range(2):
-        pj = p[rows3, jf]
-        if sweep == 0:
-            s, _, _ = _best_tangent(spline, orient, pj, tol, s, 2.0, 11)
-        s, _, _ = _best_tangent(spline, orient, pj, tol, s, 0.4, 11)
-        s, k, _ = _best_tangent(spline, orient, pj, tol, s, 0.04, 5)
-        pt, nn = spline.at(s, orient)
-        centres = pt + np.where(np.isfinite(k), 1.0 / k, 0.0)[..., None] * nn  # (B, 2, 2)
-        dist, edge, inside = _kernels.centre_distance(p, centres, s, own)
-        # A centre outside the polygon (only for degenerate input) scores 0.
-        dist = np.where(inside, dist, 0.0)
-        better = dist > best_dist
-        best_dist = np.where(better, dist, best_dist)
-        best_centre = np.where(better[..., None], centres, best_centre)
-        if sweep == 0:
-            jf = np.concatenate([jf, (edge[..., None] + window) % M], axis=2)
-    dist, centres = best_dist, best_centre
-    pick = np.argmax(dist, axis=1)
-    rows = np.arange(B)
-    return dist[rows, pick], centres[rows, pick]
+    kernel_hull = hull and -(-M // CHAIN) >= 4
+    out = _kernels.analyse(
+        p, spline.h, spline.c1, spline.c2, spline.c3, normals, orient, tol,
+        inscribed=normals is not None, hull=kernel_hull, chain=CHAIN,
+    )
+    if hull:
+        if not kernel_hull:
+            out["self_intersects"] = batch_self_intersects(p)
+            out["hull"] = np.full(B, np.nan)
+        # Melkman's hull needs a simple curve: the others take the general monotone chain.
+        todo = np.flatnonzero(np.isnan(out["hull"]))
+        if len(todo):
+            out["hull"][todo] = batch_hull_area(p[todo])
+    return out
 
 
 def batch_inscribed_radius(curves: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -573,41 +373,24 @@ def batch_inscribed_radius(curves: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     centre to the polygon (a true inscribed circle), after which the polygon's nearest place to the
     centre joins the windows and the last searches run once more.
     """
-    p = np.asarray(curves, dtype=np.float64)
-    shift = p.mean(axis=1, keepdims=True)
-    p = p - shift
+    from warpgrain.shape import _kernels
+
+    p, shift = _kernels.centre(np.asarray(curves, dtype=np.float64))
     spline = _Spline(p)
-    d1, _ = spline.knot_derivatives()
     orient = np.where(_moments(p)[0] >= 0.0, 1.0, -1.0)
-    t = d1 / np.linalg.norm(d1, axis=-1, keepdims=True)
-    normals = orient[:, None, None] * np.stack([-t[..., 1], t[..., 0]], axis=-1)
-    r, c = _inscribed(spline, orient, normals)
-    return r, c + shift[:, 0]
+    d1 = spline.c1[:, :: _kernels.coarse_step(p.shape[1])]
+    normals = _knot_normals(d1, orient, np.linalg.norm(d1, axis=-1))
+    out = _geometry(spline, orient, normals, hull=False)
+    return out["r_max"], out["centre"] + shift[:, 0]
 
 
-def _arc_length_resample(spline: _Spline) -> tuple[np.ndarray, np.ndarray]:
-    """M points (B, M, 2) at uniform arc length on the splines through the M points of ``spline``
-    (starting at point 0), and the perimeters (B,). The spline's chord-length parameter stands in
-    for arc length: on M = 500 points a chord is shorter than its arc by h^2 kappa^2 / 24 of itself,
-    below 1e-3 even at the sharpest corners the GA allows, far below the smoothing scale."""
-    p = spline.p
-    B, M, _ = p.shape
-    cum = np.concatenate([np.zeros((B, 1)), np.cumsum(spline.h, axis=1)], axis=1)
-    total = cum[:, -1]
-    s = np.arange(M)[None, :] * (total / M)[:, None]
-    shift = (np.arange(B) * (2.0 * total.max() + 1.0))[:, None]
-    flat = np.searchsorted((cum[:, :-1] + shift).ravel(), (s + shift).ravel(), side="right") - 1
-    k = np.clip(flat.reshape(B, M) - np.arange(B)[:, None] * M, 0, M - 1)
-    f = np.clip((s - np.take_along_axis(cum, k, axis=1)) / np.take_along_axis(spline.h, k, axis=1), 0.0, 1.0)
-    pos, _ = spline.at(k + f, np.ones(B))
-    return pos, total
-
-
-def _smoothing_gain(sigma: np.ndarray, omega: np.ndarray) -> np.ndarray:
-    """Gain (B, M) of the smoothing on each Fourier harmonic for widths ``sigma`` (B,) in samples:
-    exp(-sigma^2 omega / 2) with omega = (2 pi / M)^2 (n^2 - 1) (0 for n = 0): a Gaussian in arc
-    length followed by the rescaling about the centroid that undoes what it does to a circle."""
-    return np.exp(-0.5 * sigma[:, None] ** 2 * omega[None, :])
+def _fold(M: int) -> np.ndarray | None:
+    """Indices (M,) into harmonics 0..M//2 such that omega[k] == omega[fold[k]] exactly (harmonics
+    n and -n share the smoothing gain), or None if the frequencies are not exactly symmetric."""
+    n = np.fft.fftfreq(M) * M
+    k = np.arange(M)
+    fold = np.minimum(k, M - k)
+    return fold if np.array_equal(np.abs(n), np.abs(n[fold])) else None
 
 
 def smooth_curves(curves: np.ndarray, budget: float | None = None) -> dict[str, np.ndarray]:
@@ -618,60 +401,100 @@ def smooth_curves(curves: np.ndarray, budget: float | None = None) -> dict[str, 
     there (exact: spectral derivatives of the smoothed Fourier series); ``sigma`` (B,), the Gaussian
     width used, as a length; ``displacement`` (B,), the RMS distance the smoothing moved the points.
     """
-    p = np.asarray(curves, dtype=np.float64)
-    shift = p.mean(axis=1, keepdims=True)
-    p = p - shift
+    from warpgrain.shape import _kernels
+
+    p, shift = _kernels.centre(np.asarray(curves, dtype=np.float64))
     budget = SMOOTH_BUDGET if budget is None else budget
-    return _smooth(_Spline(p), np.abs(_moments(p)[0]), budget, shift)
+    spline = _Spline(p)
+    geo = _geometry(spline, np.ones(len(p)), None, hull=False)
+    return _smooth(geo["resampled"], geo["perimeter"], np.abs(_moments(p)[0]), budget, shift)
 
 
 def _smooth(
-    spline: _Spline, area: np.ndarray, budget: float, shift: np.ndarray | float = 0.0
+    pts: np.ndarray,
+    perimeter: np.ndarray,
+    area: np.ndarray,
+    budget: float,
+    shift: np.ndarray | float = 0.0,
+    points: bool = True,
 ) -> dict[str, np.ndarray]:
-    B, M, _ = spline.p.shape
-    pts, perimeter = _arc_length_resample(spline)
-    z = pts[..., 0] + 1j * pts[..., 1]
-    Z = np.fft.fft(z, axis=1) / M
+    """Smooth curves given as M points at uniform arc length ``pts`` (B, M, 2) (centred; ``shift``
+    is added back to the returned points), with perimeters (B,) and areas (B,). Without
+    ``points`` the smoothed points and their displacement are not formed (the GA needs only rho)."""
+    B, M, _ = pts.shape
+    # Complex arithmetic is done on the (real, imaginary) float pairs where it only scales, which
+    # is what numpy's complex product and quotient compute there (x * (c + 0j) and x / (c + 0j) are
+    # x * c and x * (1 / c) on both parts), at a fraction of the cost of numpy's complex loops.
+    z = np.ascontiguousarray(pts, dtype=np.float64).view(np.complex128)[..., 0]  # x + iy
+    Z = np.fft.fft(z, axis=1)
+    Zf = Z.view(np.float64).reshape(B, M, 2)
+    Zf *= 1.0 / M
     n = np.fft.fftfreq(M) * M
     step = 2.0 * np.pi / M
     omega = step**2 * np.maximum(n * n - 1.0, 0.0)
     omega[0] = 0.0
     power = np.abs(Z) ** 2
     allowed = budget * np.sqrt(area)
+    # Harmonics n and -n have the same gain: exponentials of the M // 2 + 1 distinct ones only.
+    fold = _fold(M)
+    distinct = omega if fold is None else omega[: M // 2 + 1]
 
-    def displacement(sigma: np.ndarray) -> np.ndarray:
-        return np.sqrt((power * (1.0 - _smoothing_gain(sigma, omega)) ** 2).sum(axis=1))
+    def gain(sigma: np.ndarray) -> np.ndarray:
+        # exp(-sigma^2 omega / 2) for widths sigma (B,) in samples: a Gaussian in arc length
+        # followed by the rescaling about the centroid that undoes what it does to a circle.
+        g = np.exp(-0.5 * sigma[:, None] ** 2 * distinct[None, :])
+        return g if fold is None else g[:, fold]
+
+    def displacement(sigma: np.ndarray, rows: np.ndarray | slice = slice(None)) -> np.ndarray:
+        return np.sqrt((power[rows] * (1.0 - gain(sigma)) ** 2).sum(axis=1))
 
     # Largest width in [SMOOTH_SIGMA_MIN, SMOOTH_SIGMA_MAX] samples whose RMS displacement stays
     # within the budget; the displacement grows monotonically with the width, so bisect (in log
-    # width: 16 halvings of a factor 20 leave a relative error of 5e-5).
-    lo = np.full(B, np.log(SMOOTH_SIGMA_MIN))
-    hi = np.full(B, np.log(SMOOTH_SIGMA_MAX * M))
-    top = displacement(np.exp(hi)) <= allowed
-    for _ in range(16):
-        mid = 0.5 * (lo + hi)
-        over = displacement(np.exp(mid)) > allowed
-        hi = np.where(over, mid, hi)
-        lo = np.where(over, lo, mid)
+    # width: 16 halvings of a factor 20 leave a relative error of 5e-5). The Warp kernel takes the
+    # decisions that are clear by a margin (all of them, nearly always) and gives back the same
+    # bounds; a curve with a decision too close to call is bisected here, by the definition.
+    lo0, hi0 = np.log(SMOOTH_SIGMA_MIN), np.log(SMOOTH_SIGMA_MAX * M)
+    if fold is None:
+        todo = np.arange(B)
+        lo, hi, top = np.full(B, lo0), np.full(B, hi0), np.zeros(B, dtype=bool)
+    else:
+        from warpgrain.shape import _kernels
+
+        lo, hi, top, sure = _kernels.bisect(power, step, allowed, lo0, hi0, 16)
+        todo = np.flatnonzero(~sure)
+    if len(todo):
+        sub_lo, sub_hi = np.full(len(todo), lo0), np.full(len(todo), hi0)
+        top[todo] = displacement(np.exp(sub_hi), todo) <= allowed[todo]
+        for _ in range(16):
+            mid = 0.5 * (sub_lo + sub_hi)
+            over = displacement(np.exp(mid), todo) > allowed[todo]
+            sub_hi = np.where(over, mid, sub_hi)
+            sub_lo = np.where(over, sub_lo, mid)
+        lo[todo], hi[todo] = sub_lo, sub_hi
     sigma = np.where(top, np.exp(hi), np.exp(lo))
-    Zs = Z * _smoothing_gain(sigma, omega)
-    k = 1j * step * n
+    Zs = Zf * gain(sigma)[..., None]  # Z * gain
+    k = step * n  # the derivative is multiplication by i k
     if M % 2 == 0:
         k[M // 2] = 0.0  # the Nyquist harmonic has no well-defined derivative
-    zs = np.fft.ifft(Zs, axis=1) * M
-    d1 = np.fft.ifft(Zs * k, axis=1) * M
-    d2 = np.fft.ifft(Zs * (-(step * n) ** 2), axis=1) * M
+    ik = np.empty_like(Zs)
+    np.multiply(Zs[..., 1], k, out=ik[..., 0])
+    np.negative(ik[..., 0], out=ik[..., 0])
+    np.multiply(Zs[..., 0], k, out=ik[..., 1])
+    d1 = np.fft.ifft(ik.view(np.complex128)[..., 0], axis=1)
+    d1.view(np.float64)[...] *= M
+    d2 = np.fft.ifft((Zs * (-(step * n) ** 2)[:, None]).view(np.complex128)[..., 0], axis=1)
+    d2.view(np.float64)[...] *= M
     speed = np.abs(d1)
     with np.errstate(divide="ignore", invalid="ignore"):
         kappa = (np.conj(d1) * d2).imag / speed**3
         rho = np.where(kappa != 0.0, 1.0 / np.abs(kappa), np.inf)
-    return {
-        "points": np.stack([zs.real, zs.imag], axis=-1) + shift,
-        "rho": rho,
-        "kappa": kappa,
-        "sigma": sigma * perimeter / M,
-        "displacement": displacement(sigma),
-    }
+    out = {"rho": rho, "kappa": kappa, "sigma": sigma * perimeter / M}
+    if points:
+        out["displacement"] = displacement(sigma)
+        zs = np.fft.ifft(Zs.view(np.complex128)[..., 0], axis=1)
+        zs.view(np.float64)[...] *= M
+        out["points"] = zs.view(np.float64).reshape(B, M, 2) + shift
+    return out
 
 
 def _analyse(
@@ -680,36 +503,39 @@ def _analyse(
     sharp_ratio: float,
     polygon: np.ndarray | None = None,
     budget: float | None = None,
+    points: bool = True,
 ) -> dict[str, np.ndarray]:
-    """Everything about B curves (B, M, 2): the summary descriptors, the M points of the smoothed
-    curve (``points``), their radius of curvature ``rho`` (B, M) and ``corner`` mask (B, M). With
-    ``polygon`` (V, 2) (B = 1 only), r_max is the distance from the centre found on the curve to
-    that polygon: the grain's own inscribed circle, when the curve is the spline that follows it."""
+    """Everything about B curves (B, M, 2): the summary descriptors, whether each curve crosses
+    itself (``self_intersects``, the test of `warpgrain.shape.validity.batch_self_intersects`), the
+    M points of the smoothed curve (``points``, unless ``points`` is False), their radius of
+    curvature ``rho`` (B, M) and ``corner`` mask (B, M). With ``polygon`` (V, 2) (B = 1 only), r_max
+    is the distance from the centre found on the curve to that polygon: the grain's own inscribed
+    circle, when the curve is the spline that follows it."""
     p = np.asarray(curves, dtype=np.float64)
     if p.ndim != 3 or p.shape[2] != 2:
         raise ShapeError(f"curves must be a (B, M, 2) array, got shape {p.shape}")
     B, M, _ = p.shape
     if M < 3:
         raise ShapeError(f"a closed curve needs at least 3 points, got {M}")
+    from warpgrain.shape import _kernels
+
     # Translation invariance up to round-off, and no precision loss far from the origin.
-    shift = p.mean(axis=1, keepdims=True)
-    p = p - shift
+    p, shift = _kernels.centre(p)
     spline = _Spline(p)
-    d1, _ = spline.knot_derivatives()
-    speed = np.hypot(d1[..., 0], d1[..., 1])
     area, ixx, iyy, ixy = _moments(p)
     orient = np.where(area >= 0.0, 1.0, -1.0)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        tangent = d1 / speed[..., None]
-    normal = orient[:, None, None] * np.stack([-tangent[..., 1], tangent[..., 0]], axis=-1)  # inward
-    r_max, centre = _inscribed(spline, orient, normal)
-    centre = centre + shift[:, 0]
+    # Normals are only needed at the coarse tangent points of the inscribed-circle search.
+    d1 = spline.c1[:, :: _kernels.coarse_step(M)]
+    normal = _knot_normals(d1, orient, np.hypot(d1[..., 0], d1[..., 1]))  # inward
+    geo = _geometry(spline, orient, normal, hull=True)
+    r_max, centre = geo["r_max"], geo["centre"] + shift[:, 0]
     if polygon is not None:
         poly = np.asarray(polygon, dtype=np.float64)[None]
         r_max, _ = _point_segment_distance(centre[:, None], poly)
         r_max = np.where(_inside(centre[:, None], poly), r_max, 0.0)[:, 0]
     with np.errstate(all="ignore"):
-        sm = _smooth(spline, np.abs(area), SMOOTH_BUDGET if budget is None else budget, shift)
+        sm = _smooth(geo["resampled"], geo["perimeter"], np.abs(area),
+                     SMOOTH_BUDGET if budget is None else budget, shift, points)
     rho = sm["rho"]
     w = int(corner_window)
     if 2 * w + 1 >= M:
@@ -721,13 +547,13 @@ def _analyse(
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = rho / r_max[:, None]
         R = np.where(n_corners > 0, np.where(corner, ratio, 0.0).sum(axis=1) / n_corners, 1.0)
-        hull = batch_hull_area(p)
+        hull = geo["hull"]
         C = np.abs(area) / hull
     n_sharp = (corner & (ratio < sharp_ratio)).sum(axis=1)
     # The global minimum of rho is a window minimum, hence a corner whenever it is below r_max.
     min_ratio = ratio.min(axis=1)
     A = _aspect_from_moments(orient * ixx, orient * iyy, orient * ixy)  # moments carry the area's sign
-    return {
+    out = {
         "R": R,
         "C": C,
         "A": A,
@@ -737,13 +563,16 @@ def _analyse(
         "area": np.abs(area),
         "min_corner_ratio": min_ratio,
         "hull_area": hull,
+        "self_intersects": geo["self_intersects"],
         "rho": rho,
         "corner": corner,
         "centre": centre,
-        "points": sm["points"],
         "sigma": sm["sigma"],
-        "displacement": sm["displacement"],
     }
+    if points:
+        out["points"] = sm["points"]
+        out["displacement"] = sm["displacement"]
+    return out
 
 
 def batch_descriptors(
@@ -755,12 +584,14 @@ def batch_descriptors(
     last point not repeated, either winding, any length unit.
     Returns a dict of (B,) arrays: ``R``, ``C``, ``A`` (dimensionless), ``r_max`` (length, radius of
     the largest inscribed circle), ``n_corners`` (int), ``n_sharp`` (int, corners with
-    rho / r_max < ``sharp_ratio``), ``area`` (length^2, positive), and ``min_corner_ratio`` (smallest
-    rho / r_max on the curve; below 1 it is the sharpest corner's ratio).
+    rho / r_max < ``sharp_ratio``), ``area`` (length^2, positive), ``min_corner_ratio`` (smallest
+    rho / r_max on the curve; below 1 it is the sharpest corner's ratio) and ``self_intersects``
+    (bool, `warpgrain.shape.validity.batch_self_intersects` of the curves, which the hull needs
+    anyway).
     A degenerate curve (zero area, coincident points) gives NaN or inf entries rather than raising.
     """
-    full = _analyse(curves, corner_window, sharp_ratio)
-    keys = ("R", "C", "A", "r_max", "n_corners", "n_sharp", "area", "min_corner_ratio")
+    full = _analyse(curves, corner_window, sharp_ratio, points=False)
+    keys = ("R", "C", "A", "r_max", "n_corners", "n_sharp", "area", "min_corner_ratio", "self_intersects")
     return {k: full[k] for k in keys}
 
 
@@ -768,11 +599,9 @@ def batch_descriptors(
 def _spline_departure(knots: np.ndarray) -> np.ndarray:
     """Distance (K,) between the spline through ``knots`` (K, 2) at each chord's mid-parameter and
     the chord's midpoint: how far the spline leaves each polygon edge."""
-    p = knots[None]
-    delta, h, m = _spline_system(p)
-    seg = np.arange(knots.shape[0])[None]
-    mid, _ = _spline_eval(_spline_coefficients(p, delta, h, m), knots.shape[0], seg, 0.5 * h)
-    chord_mid = p + 0.5 * delta
+    spline = _Spline(knots[None])
+    mid = spline.evaluate(np.arange(knots.shape[0])[None], 0.5 * spline.h)
+    chord_mid = spline.p + 0.5 * spline.delta
     return np.hypot(*(mid - chord_mid)[0].T)
 
 
@@ -818,15 +647,7 @@ def _boundary_samples(vertices: np.ndarray, n: int) -> tuple[np.ndarray, bool]:
     knots = _refined_knots(vertices, n)
     if knots is None:
         return _check_vertices(vertices).copy(), False
-    p = knots[None]
-    delta, h, m = _spline_system(p)
-    K = p.shape[1]
-    t = np.concatenate([[0.0], np.cumsum(h[0])[:-1]])
-    s = np.arange(int(n)) * (h[0].sum() / int(n))
-    seg = np.clip(np.searchsorted(t, s, side="right") - 1, 0, K - 1)
-    u = s - t[seg]
-    pos, _ = _spline_eval(_spline_coefficients(p, delta, h, m), K, seg[None], u[None])
-    return pos[0], True
+    return _Spline(knots[None]).sample(n)[0], True
 
 
 def describe_points(vertices: np.ndarray, n: int = N_POINTS, corner_window: int = CORNER_WINDOW,

@@ -26,8 +26,10 @@ Definitions:
 Cost: the hierarchical tests are exact (no pair is missed: tests compare them with shapely and
 with brute force on hundreds of random curves) while testing only a few thousand segment or point
 pairs per smooth curve. They run as Warp CPU kernels, one thread per curve, stopping at the first
-hit (`batch_*_numpy` are the same tests in vectorised numpy, kept as references); for B = 50
-curves of 500 points each check takes 1.4-2 ms of CPU on the shared 2-core dev box.
+hit (`batch_*_numpy` are the same tests in vectorised numpy, kept as references); distances are
+compared squared and turning angles bounded before they are computed, deciding exactly as the
+plain test does. The GA gets the self-intersection test from `batch_descriptors`, which runs it
+anyway (the convex hull needs it).
 """
 
 from __future__ import annotations
@@ -98,7 +100,7 @@ def batch_self_intersects(curves: np.ndarray) -> np.ndarray:
         return batch_self_intersects_numpy(p)
     from warpgrain.shape import _kernels
 
-    return _kernels.self_intersects(p - p.mean(axis=1, keepdims=True), CHAIN)
+    return _kernels.self_intersects(_kernels.centre(p)[0], CHAIN)
 
 
 def batch_self_intersects_numpy(curves: np.ndarray) -> np.ndarray:
@@ -189,7 +191,7 @@ def batch_bottleneck(
     B, M, _ = p.shape
     thr = np.broadcast_to(np.asarray(threshold, dtype=np.float64), (B,))
     s, perim = _arc_positions(p)
-    return _kernels.bottleneck(p - p.mean(axis=1, keepdims=True), s, perim, thr, arc_factor, max(1, M // 50))
+    return _kernels.bottleneck(_kernels.centre(p)[0], s, perim, thr, arc_factor, max(1, M // 50))
 
 
 def batch_bottleneck_numpy(
