@@ -232,17 +232,34 @@ def small_pile():
     from warpgrain.measure.run import run_pluviation
     from warpgrain.sim import Box
 
-    kw = dict(box=Box(20.0, 60.0), rve_diameter=10.0, t_max=20.0)
+    kw = dict(box=Box(20.0, 60.0), rve_diameter=10.0, t_max=20.0, keep_packing=True)
     return [run_pluviation([ellipse(0.7)], 30, "fast", seed=5, **kw) for _ in range(2)]
 
 
 def test_small_pile_measure_is_finite_in_range_and_repeatable(small_pile) -> None:
+    import shapely
+
     first, again = small_pile
     assert np.isfinite(first["phi"]) and np.isfinite(first["Z"]) and np.isfinite(first["phi_clipped"])
     assert 0.5 < first["phi"] < 0.92  # a random pile: looser than hexagonal, denser than a gas
-    assert 0.0 < first["phi_clipped"] < 0.92
     assert 1.0 < first["Z"] < 6.0
-    assert first["n_in_rve"] > 3
+    # The RVE and its clipped phi, recomputed from the final packing another way: the circle about
+    # the mean centroid, the grains whose centroid is inside it, and the fraction of a 2 cm grid of
+    # sample points in the circle that lie in some grain (no polygon clipping, no union).
+    pack = first["packing"]
+    pos, ang = pack["positions"], pack["angles"]
+    centre, r = pos.mean(axis=0), 0.5 * first["rve_diameter"]
+    assert np.allclose(first["rve_center"], centre, rtol=0, atol=1e-9) and first["rve_diameter"] == 10.0
+    assert first["n_in_rve"] == int(np.count_nonzero(np.hypot(*(pos - centre).T) < r)) > 3
+    ax = np.arange(-r, r, 0.02) + 0.01
+    gx, gy = (c.ravel() for c in np.meshgrid(centre[0] + ax, centre[1] + ax))
+    in_circle = np.hypot(gx - centre[0], gy - centre[1]) < r
+    gx, gy = gx[in_circle], gy[in_circle]
+    solid = np.zeros(len(gx), dtype=bool)
+    grain = ellipse(0.7)
+    for p, a in zip(pos, ang, strict=True):
+        solid |= shapely.contains_xy(shapely.Polygon(grain.placed(p, a)), gx, gy)
+    assert first["phi_clipped"] == pytest.approx(solid.mean(), abs=2e-3)
     for key in ("phi", "phi_clipped", "Z", "n_in_rve", "steps", "sim_time_s", "at_rest"):
         assert first[key] == again[key], key  # same seed on CPU -> the same packing
     # The geometric cross-check of Z on a real (tiny, fast-preset) pile: same order as Z.

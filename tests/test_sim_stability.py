@@ -180,10 +180,16 @@ def test_stable_dt_formula():
     # (a culling margin: 1.2 % here), so dt is ~1 % more conservative than at r = R.
     m = mat.density * 6.0
     big_r = math.sqrt(6.0 / math.pi)
+    assert model.masses[0] == pytest.approx(m, rel=1e-4)
+    assert model.inertias[0] == pytest.approx(m * big_r**2 / 2.0, rel=1e-4)
     r = float(model.radii[0])
     assert 1.0 < r / big_r < 1.02
     m_crit = m / (2.0 * (1.0 + 2.0 * r**2 / big_r**2))
     assert model.critical_mass == pytest.approx(m_crit, rel=1e-3)
+    # Against the analytic m / 6 (lever arm R): never larger (the margin only makes dt smaller),
+    # and smaller by at most the margin's share: (3 / (1 + 2 * 1.02^2))^(1/2) = 0.9868 at r / R = 1.02.
+    dt_analytic = mat.dt_factor * math.sqrt(m / 6.0 / max(mat.k_n, mat.k_s))
+    assert 0.9868 * dt_analytic < Solver.stable_dt(model) <= dt_analytic
     assert Solver.stable_dt(model) == pytest.approx(mat.dt_factor * math.sqrt(m_crit / mat.k_n), rel=1e-3)
     assert Solver(model, dt=1e-5).dt == 1e-5
 
