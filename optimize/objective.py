@@ -294,20 +294,6 @@ class FunctionEvaluator:
         return {"phi": float(self.phi_fn(z)), "Z": float(self.Z_fn(z))}
 
 
-def fill_nan_nearest(values: np.ndarray) -> np.ndarray:
-    """Copy of a 2D array (n4, n3) with each NaN replaced by the nearest finite cell's value."""
-    from scipy.ndimage import distance_transform_edt
-
-    v = np.array(values, dtype=np.float64)
-    bad = ~np.isfinite(v)
-    if bad.all():
-        raise UserError("the grid has no valid value to interpolate")
-    if bad.any():
-        idx = distance_transform_edt(bad, return_distances=False, return_indices=True)
-        v = v[tuple(idx)]
-    return v
-
-
 @dataclass(frozen=True)
 class GridSurfaceEvaluator:
     """Stand-in evaluator: ``phi`` and ``Z`` interpolated (bicubic spline) from a measured grid.
@@ -335,11 +321,14 @@ class GridSurfaceEvaluator:
     def _splines(self) -> tuple[Any, Any]:
         from scipy.interpolate import RectBivariateSpline
 
+        from warpgrain.vae.subspace import fill_nan_nearest
+
         z3, z4 = np.asarray(self.z3), np.asarray(self.z4)
-        return tuple(
-            RectBivariateSpline(z4, z3, fill_nan_nearest(np.asarray(m, dtype=np.float64)), kx=3, ky=3)
-            for m in (self.phi, self.Z)
-        )
+        try:
+            filled = [fill_nan_nearest(np.asarray(m, dtype=np.float64)) for m in (self.phi, self.Z)]
+        except ValueError:
+            raise UserError("the grid has no valid value to interpolate") from None
+        return tuple(RectBivariateSpline(z4, z3, m, kx=3, ky=3) for m in filled)
 
     def __call__(self, z: np.ndarray, record_path: str | None = None) -> dict[str, Any]:
         sp, sz = self._splines

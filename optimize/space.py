@@ -1,5 +1,9 @@
 """The search space: the plane S = {(0, -4, z3, z4, 0, ..., 0)} of the VAE's PCA-rotated latent space.
 
+S itself (its fixed components, its box, the paper's grid, the grid order) is defined once, in
+`warpgrain.vae.subspace`; this module adds what a search needs: bounds inside S's box and their
+checks, and grids over any such bounds.
+
 A point of the search is ``z = (z3, z4)``, a (2,) float64 array (dimensionless latent units).
 Bounds are a (2, 2) float64 array ``[[z3_lo, z3_hi], [z4_lo, z4_hi]]``, which must lie inside the
 paper's box [-4, 4]^2: outside it decoded grains tend to break into pieces (paper, Sect. 2.2).
@@ -12,31 +16,13 @@ import math
 import numpy as np
 
 from warpgrain.errors import UserError
+from warpgrain.vae.subspace import S_BOUND, S_STEP, plane_grid, s_grid_size
+from warpgrain.vae.subspace import subspace_point as subspace_point  # re-exported: z -> z_L (20,)
 
-S_LIMIT = 4.0
-"""Half-width of the paper's box in S: |z3|, |z4| <= 4."""
-S_BOUNDS = np.array([[-S_LIMIT, S_LIMIT], [-S_LIMIT, S_LIMIT]], dtype=np.float64)
+S_BOUNDS = np.array([[-S_BOUND, S_BOUND], [-S_BOUND, S_BOUND]], dtype=np.float64)
 """(2, 2) float64: the default bounds, the whole of [-4, 4]^2."""
-GRID_STEP = 0.8
-"""The paper's grid step in S (11 x 11 = 121 points on [-4, 4]^2)."""
-GRID_SIZE = 11
-"""Points per axis of the paper's grid."""
-LATENT_DIM = 20
-"""Dimension d of the VAE latent space."""
-
-
-def subspace_point(z3: float, z4: float) -> np.ndarray:
-    """The 20-dimensional latent vector (20,) float64 of the point (z3, z4) of S.
-
-    Uses the VAE package's helper when it is installed so the two can never disagree.
-    """
-    try:
-        from warpgrain.vae.latent import subspace_point as vae_subspace_point
-    except ImportError:
-        z = np.zeros(LATENT_DIM, dtype=np.float64)
-        z[1], z[2], z[3] = -4.0, z3, z4
-        return z
-    return np.asarray(vae_subspace_point(float(z3), float(z4)), dtype=np.float64)
+GRID_SIZE = s_grid_size(S_STEP, S_BOUND)
+"""Points per axis of the paper's grid (11: 121 points of step 0.8 on [-4, 4]^2)."""
 
 
 def grid_points(
@@ -45,17 +31,15 @@ def grid_points(
     """The ``size`` x ``size`` grid over ``bounds``.
 
     Returns ``(z3 (size,), z4 (size,), points (size*size, 2))``, float64, with the points in
-    row-major order: ``points[j * size + i] = (z3[i], z4[j])``. On the default bounds this is the
-    paper's 11 x 11 grid of step 0.8 (the same points, in the same order, as
-    ``warpgrain.vae.latent.s_grid()`` is specified to give).
+    `warpgrain.vae.subspace.plane_grid` order: ``points[j * size + i] = (z3[i], z4[j])``. On the
+    default bounds these are the points of ``warpgrain.vae.subspace.s_grid()`` (to 1e-12).
     """
     b = np.asarray(bounds, dtype=np.float64)
     z3 = np.linspace(b[0, 0], b[0, 1], size)
     z4 = np.linspace(b[1, 0], b[1, 1], size)
     # Round so grid points hash to the same store key however they were computed (0.8 * k).
     z3, z4 = np.round(z3, 12), np.round(z4, 12)
-    zz3, zz4 = np.meshgrid(z3, z4)  # (size, size), [j, i] = (z3[i], z4[j])
-    return z3, z4, np.column_stack([zz3.ravel(), zz4.ravel()])
+    return z3, z4, plane_grid(z3, z4)
 
 
 def check_bounds(bounds: np.ndarray) -> np.ndarray:
@@ -70,7 +54,7 @@ def check_bounds(bounds: np.ndarray) -> np.ndarray:
         raise UserError("bounds must be finite numbers (got NaN or inf); e.g. --bounds=-4,4,-4,4")
     if np.any(b[:, 0] >= b[:, 1]):
         raise UserError(f"each lower bound must be below its upper bound, got {b.tolist()}")
-    if np.any(np.abs(b) > S_LIMIT + 1e-12):
+    if np.any(np.abs(b) > S_BOUND + 1e-12):
         raise UserError(
             f"bounds {b.tolist()} leave S's box [-4, 4]^2, where decoded grains break into pieces; "
             "keep every bound within [-4, 4]"

@@ -250,12 +250,16 @@ def test_grid_mode_evaluates_the_papers_121_points_and_draws_the_maps(tmp_path):
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-def test_grid_points_match_the_vae_grid():
-    from warpgrain.vae.latent import s_grid
-
-    _, _, pts = grid_points()
-    assert pts.shape == (121, 2)
-    assert np.allclose(pts, s_grid(), atol=1e-12)
+def test_grid_points_are_the_papers_grid_in_row_major_order():
+    """The law, written out: 11 x 11 points of step 0.8 on [-4, 4]^2, row j * 11 + i at
+    (-4 + 0.8 i, -4 + 0.8 j), each exact to 1e-12 (store keys hash them); sub-box bounds keep it."""
+    z3, z4, pts = grid_points()
+    expected = np.array([(-4.0 + 0.8 * i, -4.0 + 0.8 * j) for j in range(11) for i in range(11)])
+    assert pts.shape == (121, 2) and np.abs(pts - expected).max() < 1e-12
+    assert np.array_equal(z3, pts[:11, 0]) and np.array_equal(z4, pts[::11, 1])
+    _, _, sub = grid_points(np.array([[0.0, 1.0], [-2.0, 2.0]]), size=3)
+    assert sub.tolist() == [[0.0, -2.0], [0.5, -2.0], [1.0, -2.0], [0.0, 0.0], [0.5, 0.0], [1.0, 0.0],
+                            [0.0, 2.0], [0.5, 2.0], [1.0, 2.0]]
 
 
 # =============================================================================== bad input

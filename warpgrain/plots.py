@@ -373,21 +373,6 @@ def plot_rca_maps(
 
 # =============================================================================== latent maps (Fig. 7)
 # (optimizer plots go here)
-def _fill_nan_nearest(values: Any) -> Any:
-    """Copy of a 2D array with NaN cells replaced by the nearest finite cell (for interpolation)."""
-    import numpy as np
-    from scipy.ndimage import distance_transform_edt
-
-    v = np.array(values, dtype=np.float64)
-    bad = ~np.isfinite(v)
-    if bad.all():
-        return np.zeros_like(v)
-    if bad.any():
-        idx = distance_transform_edt(bad, return_distances=False, return_indices=True)
-        v = v[tuple(idx)]
-    return v
-
-
 def plot_latent_maps(
     z3: Sequence[float],
     z4: Sequence[float],
@@ -411,6 +396,8 @@ def plot_latent_maps(
     from matplotlib.patches import Polygon
     from scipy.interpolate import RectBivariateSpline
 
+    from warpgrain.vae.subspace import fill_nan_nearest
+
     z3 = np.asarray(z3, dtype=np.float64)
     z4 = np.asarray(z4, dtype=np.float64)
     grains = grains or {}
@@ -422,7 +409,8 @@ def plot_latent_maps(
     step = float(min(np.diff(z3).min(), np.diff(z4).min())) if len(z3) > 1 and len(z4) > 1 else 1.0
     for k, (ax, name) in enumerate(zip(axes[0], names, strict=True)):
         values = np.asarray(maps[name], dtype=np.float64)
-        filled = _fill_nan_nearest(values)
+        # Every decode broken: nothing to interpolate, a flat map under the red crosses.
+        filled = fill_nan_nearest(values) if np.isfinite(values).any() else np.zeros_like(values)
         kx, ky = min(3, len(z3) - 1), min(3, len(z4) - 1)
         if kx >= 1 and ky >= 1:
             smooth = RectBivariateSpline(z4, z3, filled, kx=ky, ky=kx)(fine4, fine3)

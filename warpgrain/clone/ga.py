@@ -39,7 +39,9 @@ import numpy as np
 from deap import base, creator, tools
 
 from warpgrain.errors import UserError
+from warpgrain.shape.descriptors import CORNER_WINDOW, N_POINTS, SHARP_RATIO
 from warpgrain.shape.grain import Grain, ShapeError, periodic_spline, principal_frame, rotation
+from warpgrain.shape.validity import BOTTLENECK_AREA, BOTTLENECK_DISTANCE
 
 # DEAP's creator registers classes globally; guard so that re-imports (tests, workers) are silent.
 if not hasattr(creator, "WarpgrainFitnessMin"):
@@ -64,8 +66,9 @@ class CloneParams:
 
     n_points: int = 8
     """Control points on the start ellipse (the paper's 'scale' of about d/10)."""
-    start_area: float = 300.0
-    """Area of the start ellipse, GA units^2; also the reference area of ``bottleneck_distance``."""
+    start_area: float = BOTTLENECK_AREA
+    """Area of the start ellipse, GA units^2 (the paper's 300); also the reference area of
+    ``bottleneck_distance``, as in the paper (`warpgrain.shape.validity.BOTTLENECK_AREA`)."""
     population: int = 50
     """Individuals per generation."""
     mutation_pb: float = 0.5
@@ -86,17 +89,18 @@ class CloneParams:
     """Generation cap; not converged by then means converged = False."""
     tolerance: float = 5.0e-4
     """Convergence: best cost strictly below this."""
-    n_spline: int = 500
-    """Samples of the periodic spline through the control points (cost and returned grain)."""
-    corner_window: int = 20
+    n_spline: int = N_POINTS
+    """Samples of the periodic spline through the control points (cost and returned grain); the
+    descriptors' 500 points, so `describe` takes the GA's curve as its points unchanged."""
+    corner_window: int = CORNER_WINDOW
     """A corner is a curvature-radius minimum over this many samples ahead and behind."""
-    sharp_ratio: float = 0.08
+    sharp_ratio: float = SHARP_RATIO
     """A corner with r_i / r_max below this is 'sharp' and penalised."""
     sharp_penalty: float = 100.0
     """Cost per sharp corner."""
     self_intersection_penalty: float = 100.0
     """Cost if the curve self-intersects."""
-    bottleneck_distance: float = 7.0
+    bottleneck_distance: float = BOTTLENECK_DISTANCE
     """Two opposite boundary points closer than this (at area ``start_area``; scaled with the
     shape's size, so the test is scale-free) make a bottleneck."""
     bottleneck_penalty: float = 100.0

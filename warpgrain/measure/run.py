@@ -88,24 +88,6 @@ def _box_origin(box: Any) -> tuple[float, float]:
     return float(getattr(box, "x0", 0.0)), float(getattr(box, "y0", 0.0))
 
 
-def kinetic_energy(
-    types: Sequence[Grain],
-    type_of_grain: np.ndarray,
-    density: float,
-    velocities: np.ndarray,
-    omegas: np.ndarray,
-) -> float:
-    """Total kinetic energy per unit depth, J/m: sum of m v^2 / 2 + I w^2 / 2 over grains.
-
-    ``velocities`` (n, 2) m/s, ``omegas`` (n,) rad/s, ``density`` kg/m^3 (mass = density x area).
-    """
-    area = np.array([g.area for g in types])[type_of_grain]
-    polar = np.array([g.polar_moment for g in types])[type_of_grain]
-    v2 = np.sum(np.asarray(velocities, dtype=np.float64) ** 2, axis=1)
-    w2 = np.asarray(omegas, dtype=np.float64) ** 2
-    return float(0.5 * density * np.sum(area * v2 + polar * w2))
-
-
 def resolve_params(preset: str | Any) -> tuple[str, Any]:
     """(preset name, material parameters) from a preset name or a material object."""
     from warpgrain.sim import get_preset
@@ -178,7 +160,6 @@ def run_pluviation(
     solver = Solver(model, dt=dt)
     tog = np.asarray(model.type_of_grain, dtype=np.int64)
     mtypes = list(model.grain_types)
-    density = float(params.density)
     every = max(1, int(round(record_interval / float(solver.dt))))
 
     recorder = None
@@ -202,7 +183,8 @@ def run_pluviation(
     def frame(st: Any, step: int, t: float, force: bool = False) -> None:
         if recorder is not None:
             snap = st.numpy()
-            ke = kinetic_energy(mtypes, tog, density, snap["velocities"], snap["omegas"])
+            # the engine's kinetic energy (its masses and inertias), the one definition of it
+            ke = solver.energy(st)["kinetic"]
             contacts = len(solver.contact_pairs(st))
             recorder.log_frame(
                 t,
@@ -226,6 +208,7 @@ def run_pluviation(
             callback_every=every,
         )
         snap = state.numpy()
+        final_kinetic = solver.energy(state)["kinetic"]
         pairs = np.asarray(solver.contact_pairs(state), dtype=np.int64).reshape(-1, 2)
         gap_tol = engine_contact_tolerance(solver)
         walls = model_walls(model)
@@ -266,7 +249,7 @@ def run_pluviation(
         "scene": scene_ref.name,
         "max_speed": float(speed.max()),
         "p99_speed": float(np.percentile(speed, 99)),
-        "kinetic_energy": kinetic_energy(mtypes, tog, density, snap["velocities"], snap["omegas"]),
+        "kinetic_energy": final_kinetic,
         "steps": int(report.steps),
         "sim_time_s": float(report.sim_time_s),
         "wall_s": time.perf_counter() - wall0,

@@ -12,8 +12,9 @@ magnitude after the first handful); whitening divides by that scale, so the trai
 an *encoded* z_L are dominated by magnified float round-off, while *decoding* any z_L is well
 conditioned (large trailing components move z only a little).
 
-The paper's subspace is S = {(0, -4, z3, z4, 0, ..., 0)} (eq. 6; components 2, 3 and 4 in its
-1-based numbering are indices 1, 2, 3 here), sampled on an 11 x 11 grid of step 0.8 on [-4, 4]^2.
+The paper's subspace S = {(0, -4, z3, z4, 0, ..., 0)} and its 11 x 11 grid are defined in
+`warpgrain.vae.subspace` (numpy only); ``subspace_point``, ``s_grid`` and ``s_grid_points`` are
+re-exported here so a caller that decodes S needs one import.
 
 A trained model, its PCA and its training record travel together in one file (a "bundle",
 ``data/vae/vae.pt`` for the shipped one); :func:`load_pretrained` reads it.
@@ -33,19 +34,16 @@ import torch
 
 from warpgrain.errors import UserError
 from warpgrain.shape.grain import Grain, ShapeError
-from warpgrain.shape.raster import VAE_M_PER_PX, grains_to_images, image_to_grain
-from warpgrain.vae.model import IMAGE_SIZE, ShapeVAEModel, VAEConfig
+from warpgrain.shape.raster import IMAGE_SIZE, VAE_M_PER_PX, grains_to_images, image_to_grain
+from warpgrain.vae.model import ShapeVAEModel, VAEConfig
+from warpgrain.vae.subspace import s_grid as s_grid  # re-exported, as the two below
+from warpgrain.vae.subspace import s_grid_points as s_grid_points
+from warpgrain.vae.subspace import subspace_point as subspace_point
 
 DEFAULT_WEIGHTS = Path(__file__).resolve().parents[2] / "data" / "vae" / "vae.pt"
 """The shipped bundle (trained weights + PCA), in the repository's ``data/vae/``."""
 BUNDLE_FORMAT = "warpgrain-vae"
 BUNDLE_VERSION = 1
-S_BOUND = 4.0
-"""Half-width of the paper's grid in S: z3, z4 in [-4, 4]."""
-S_STEP = 0.8
-"""Grid spacing in S."""
-S_FIXED_Z2 = -4.0
-"""The fixed second component of every point in S."""
 
 
 # =============================================================================== PCA
@@ -293,25 +291,3 @@ def load_vae(path: str | os.PathLike | None = None) -> ShapeVAE:
     if key not in _LOADED:
         _LOADED[key] = load_pretrained(resolved)
     return _LOADED[key]
-
-
-# =============================================================================== subspace S
-def subspace_point(z3: float, z4: float, latent_dim: int = 20) -> np.ndarray:
-    """The point (0, -4, z3, z4, 0, ..., 0) of S: (latent_dim,) float64 z_L."""
-    z = np.zeros(latent_dim)
-    z[1], z[2], z[3] = S_FIXED_Z2, float(z3), float(z4)
-    return z
-
-
-def s_grid(step: float = S_STEP, bound: float = S_BOUND) -> np.ndarray:
-    """The paper's grid in S as (z3, z4) pairs: (n * n, 2) float64, n = 2 bound / step + 1 (11 x 11 =
-    121 for the defaults). Row-major with z4 the slow axis: row k is (values[k % n], values[k // n])."""
-    n = int(round(2 * bound / step)) + 1
-    values = np.linspace(-bound, bound, n)
-    z3, z4 = np.meshgrid(values, values)
-    return np.column_stack([z3.ravel(), z4.ravel()])
-
-
-def s_grid_points(step: float = S_STEP, bound: float = S_BOUND, latent_dim: int = 20) -> np.ndarray:
-    """The grid of :func:`s_grid` as full z_L vectors: (121, latent_dim) float64."""
-    return np.array([subspace_point(a, b, latent_dim) for a, b in s_grid(step, bound)])

@@ -24,6 +24,8 @@ from torch import nn
 from torch.nn import functional
 
 from warpgrain.errors import UserError
+from warpgrain.shape.raster import IMAGE_SIZE  # the network's input and output: the raster's images
+from warpgrain.vae.subspace import LATENT_DIM
 
 ENCODER_CHANNELS = (64, 128, 256, 512, 1024)
 """Table 1: channels of the five convolutions at width 1."""
@@ -31,9 +33,6 @@ ENCODER_HIDDEN = 2048
 """Table 1: size of the linear layer after the pool at width 1."""
 DECODER_CHANNELS = (1024, 512, 256, 128, 64)
 """Table 2: size of the first linear layer, then channels of the k3 transposed convolutions."""
-LATENT_DIM = 20
-"""The paper's d."""
-IMAGE_SIZE = 64
 
 
 @dataclass(frozen=True)
