@@ -39,6 +39,17 @@ DEFAULT_WORKERS = 2
 """Parallel evaluations of the default run (one per core of a 2-core laptop)."""
 
 
+RUN_TIME = (
+    "Run time on this 2-core CPU box: the defaults (30 pours of 150 grains, 2 workers) about 11 min; "
+    "--mode grid (121 such pours) about 45 min; --stand-in --budget 15 under a minute; --preset paper "
+    "is cluster work (a 900-grain paper pour alone costs 7-26 CPU-min)."
+)
+"""What a run costs, printed under --help. Sources: benchmarks/results/main_job/result.json (the
+defaults at a6c1f66: 635 s wall, 17.5 CPU-min for 30 pours), the grid scaled from it by 121 / 30;
+a paper pour of 900 grains costs 7-26 CPU-min (benchmarks/results/speed_vs_error/summary.md); the
+stand-in: `python -m optimize --stand-in --budget 15` timed 2026-12-18 at 96414bf."""
+
+
 def _presets() -> tuple[str, ...]:
     try:
         from warpgrain.sim.presets import PRESETS
@@ -60,6 +71,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Surrogate-guided search (GP + log expected improvement) over the plane "
         "S = {(0, -4, z3, z4, 0, ..., 0)} of the VAE latent space for the grain whose pluviated "
         "packing has the largest phi or Z; or (--mode grid) the paper's 11 x 11 grid and Fig. 7.",
+        epilog=RUN_TIME,
     )
     p.add_argument("--objective", default="phi", help="phi, Z or mix (w phi/0.9069 + (1-w) Z/4); default phi")
     p.add_argument("--weight", type=float, default=0.5, help="w of --objective mix, in [0, 1] (default 0.5)")
@@ -109,12 +121,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--device", default="cpu", help="Warp device of the simulations: cpu or cuda (default cpu)"
     )
     p.add_argument(
-        "--weights",
-        "--vae",
-        dest="vae",
-        default=None,
-        help="VAE bundle (default: the shipped data/vae/vae.pt)",
+        "--weights", dest="vae", default=None, help="VAE bundle (default: the shipped data/vae/vae.pt)"
     )
+    # --weights as in `warpgrain vae ...`; the older spelling still runs, out of the help.
+    p.add_argument("--vae", dest="vae", help=argparse.SUPPRESS)
     p.add_argument(
         "--store", default=None, help="results store shared between runs (default OUT/store.sqlite)"
     )
@@ -125,8 +135,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument(
-        "--no-recording", action="store_true", help="skip the search's own .rrd (packings are still recorded)"
+        "--record",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="write the search's own .rrd (default; --no-record skips it, packings are still recorded)",
     )
+    # The spelling before `warpgrain pluviate`'s --record/--no-record became the shared one; kept
+    # out of the help so old command lines still run.
+    p.add_argument("--no-recording", dest="record", action="store_false", help=argparse.SUPPRESS)
     return p
 
 
@@ -211,7 +227,7 @@ def run(argv: list[str] | None = None) -> dict[str, Any]:
                 workers=args.workers,
                 scheduler=args.scheduler,
                 progress=progress,
-                record=not args.no_recording,
+                record=args.record,
             )
         else:
             from optimize.search import SearchConfig, run_search
@@ -232,7 +248,7 @@ def run(argv: list[str] | None = None) -> dict[str, Any]:
                 workers=args.workers,
                 scheduler=args.scheduler,
                 progress=progress,
-                record=not args.no_recording,
+                record=args.record,
             )
     finally:
         if store is not None:

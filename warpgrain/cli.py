@@ -7,28 +7,87 @@ code 2, never a traceback.
 
 from __future__ import annotations
 
+import inspect
 import json
 import sys
 from pathlib import Path
 
 import typer
+import typer.core
 
 from warpgrain import __version__
 from warpgrain.errors import UserError
 from warpgrain.paths import check_output_dir, check_output_file
 
-app = typer.Typer(
+
+class _PlainHelp:
+    """Help pages that read like the rest of the shell: a flag shows no value type (Typer 0.2x
+    prints ``--help <bool>``, as if it took a value) and a positional argument is written POLY /
+    [POLY] in the usage line (Typer 0.2x writes ``{poly}``). Mixed into every command and group."""
+
+    def __init__(self, *args: object, **kwargs: object) -> None:
+        super().__init__(*args, **kwargs)
+        if self.help:
+            # Typer keeps the docstring's line breaks after its first paragraph, so a wrapped
+            # docstring printed as ragged half-lines; each paragraph becomes one line to rewrap.
+            paragraphs = inspect.cleandoc(self.help).split("\n\n")
+            self.help = "\n\n".join(" ".join(p.split()) for p in paragraphs)
+        for param in self.params:
+            _hide_flag_type(param)
+
+    def get_help_option(self, ctx):  # noqa: ANN001, ANN201 (click's signature)
+        option = super().get_help_option(ctx)
+        if option is not None:
+            _hide_flag_type(option)
+        return option
+
+    def collect_usage_pieces(self, ctx) -> list[str]:  # noqa: ANN001
+        if not isinstance(self, typer.core.TyperCommand):
+            return super().collect_usage_pieces(ctx)  # a group: "[OPTIONS] COMMAND [ARGS]..."
+        pieces = [self.options_metavar] if self.options_metavar else []
+        for param in self.get_params(ctx):
+            if param.param_type_name == "argument":
+                name = (param.metavar or param.name).upper()
+                pieces.append((name if param.required else f"[{name}]") + ("..." if param.nargs != 1 else ""))
+        return pieces
+
+
+def _hide_flag_type(param: object) -> None:
+    # An empty metavar is Typer's way to print no type column; only flags (no value) get it.
+    if getattr(param, "is_flag", False) and getattr(param, "metavar", None) is None:
+        param.metavar = ""
+
+
+class _Command(_PlainHelp, typer.core.TyperCommand):
+    pass
+
+
+class _Group(_PlainHelp, typer.core.TyperGroup):
+    pass
+
+
+class _App(typer.Typer):
+    """`typer.Typer` whose commands and groups use the plain help of `_PlainHelp`."""
+
+    def __init__(self, **kwargs: object) -> None:
+        super().__init__(cls=_Group, no_args_is_help=True, **kwargs)
+
+    def command(self, *args: object, **kwargs: object):  # noqa: ANN201 (Typer's decorator)
+        kwargs.setdefault("cls", _Command)
+        return super().command(*args, **kwargs)
+
+
+app = _App(
     name="warpgrain",
     help="Which grain shape gives which packing? Granular cloning, LS-DEM in Warp, shape VAE.",
-    no_args_is_help=True,
     pretty_exceptions_enable=False,
     add_completion=False,
 )
-library_app = typer.Typer(help="Build and inspect the (R, C, A) shape library.", no_args_is_help=True)
-plot_app = typer.Typer(help="Draw the paper's figures from stored results.", no_args_is_help=True)
-study_app = typer.Typer(help="Validation studies of the paper's appendix.", no_args_is_help=True)
-vae_app = typer.Typer(help="Train and use the shape VAE.", no_args_is_help=True)
-sweep_app = typer.Typer(help="Parameter sweeps over shape space.", no_args_is_help=True)
+library_app = _App(help="Build and inspect the (R, C, A) shape library.")
+plot_app = _App(help="Draw the paper's figures from stored results.")
+study_app = _App(help="Validation studies of the paper's appendix.")
+vae_app = _App(help="Train and use the shape VAE.")
+sweep_app = _App(help="Parameter sweeps over shape space.")
 app.add_typer(library_app, name="library")
 app.add_typer(plot_app, name="plot")
 app.add_typer(study_app, name="study")
@@ -128,7 +187,15 @@ def library_build(
 
     Resumable: rerun the same command after an interruption (Ctrl-C, or `kill -TERM PID` for a
     background build) and it continues where it stopped; each finished grain is committed on its
-    own. Prints the library summary as JSON at the end."""
+    own. Prints the library summary as JSON at the end.
+
+    Run time on this 2-core CPU box: the grid defaults (324 points x 10 realisations, fewer where
+    a point is a hole) 1-2 CPU-h; --training N about 0.7 CPU-s per grain (--training 10000: 2 CPU-h);
+    --points 0 --realisations 1 a few seconds.
+    """
+    # Run times: grid: data/library/rca.sqlite, 2095 GA tasks in 11386 s of GA time, before the
+    # 3.3x GA speed-up of benchmarks/results/bench_clone.md (5.4 s -> ~1.6 s per task); training:
+    # bench_clone.md, 200 tasks (192 converged) in 134 CPU s at 99629a3.
     import time as _time
 
     from warpgrain.clone import CloneParams
@@ -291,7 +358,13 @@ def pluviate(
 
     The result says whether the RVE circle lies inside the settled packing (rve_inside) and how
     it was sized (rve_sizing); a circle that leaves it is reported with one warning line on stderr.
+
+    Run time on this 2-core CPU box, per pour: --n 300 --preset fast about 1 min; 900 grains
+    --preset fast 1.5-2.5 CPU-min; 900 grains --preset paper (the default) 7-26 CPU-min.
     """
+    # Run times: --n 300 fast, data/examples/bean.csv: 30 CPU s, 52 s wall (measured 2026-12-18 at
+    # 96414bf on the loaded box); 900 fast: benchmarks/results/pour_plan.jsonl (93-149 CPU s at
+    # 10b9904/e70bbb2); 900 paper: benchmarks/results/speed_vs_error/summary.md (426-1556 CPU s).
     import math
 
     from warpgrain.measure.inputs import load_shapes
@@ -365,7 +438,14 @@ def study_rve_cmd(
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Progress bar on stderr."),
     out: Path = typer.Option(Path("data/studies/rve"), "--out", help="Output folder (resumable)."),
 ) -> None:
-    """Fig. 9: fluctuation of Z against RVE diameter over several pours (rve.csv, rve.png)."""
+    """Fig. 9: fluctuation of Z against RVE diameter over several pours (rve.csv, rve.png).
+
+    Run time on this 2-core CPU box (pours run one after another): the defaults, 10 pours of 900
+    grains at --preset paper, 1.2-4.3 h; --runs 5 --preset fast --t-max 30 about 25 min.
+    """
+    # Run times: 10 x the 7-26 CPU-min of a 900-grain paper pour
+    # (benchmarks/results/speed_vs_error/summary.md); fast: data/studies/rve/runs/run_0*.json,
+    # wall_s 249-314 s per pour.
     from warpgrain.measure.inputs import load_shapes
     from warpgrain.measure.studies import study_rve
     from warpgrain.sim import get_preset
@@ -385,8 +465,11 @@ def study_rve_cmd(
 @study_app.command("ellipses")
 def study_ellipses_cmd(
     aspects: str = typer.Option(
-        "1.0,0.9,0.8,0.7,0.6,0.5,0.4,0.3", "--A", "--a",
-        help="Aspect ratios, comma-separated (--A as in clone and sweep; --a still works)."
+        "1.0,0.9,0.8,0.7,0.6,0.5,0.4,0.3", "--A",
+        help="Aspect ratios, comma-separated (as in clone and sweep).",
+    ),
+    aspects_old_spelling: str | None = typer.Option(
+        None, "--a", hidden=True, help="Old spelling of --A, kept so earlier commands still run."
     ),
     repeats: int = typer.Option(5, "--repeats", help="Pours per aspect ratio."),
     n: int = typer.Option(900, "--n", help="Grains per pour."),
@@ -409,13 +492,23 @@ def study_ellipses_cmd(
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Progress bar on stderr."),
     out: Path = typer.Option(Path("data/studies/ellipses"), "--out", help="Output folder (resumable)."),
 ) -> None:
-    """Fig. 8: phi of frictionless ellipses against aspect ratio (ellipses.csv, ellipses.png)."""
+    """Fig. 8: phi of frictionless ellipses against aspect ratio (ellipses.csv, ellipses.png).
+
+    Run time on this 2-core CPU box (pours run one after another): the defaults, 40 pours of 900
+    grains at --preset paper, 5-17 h; --preset fast --t-max 120 --repeats 3 (24 pours) about 4.5 h,
+    2-60 min per pour; --A 1.0 --repeats 1 --n 300 --preset fast about 1 min.
+    """
+    # Run times: 40 x 7-26 CPU-min (benchmarks/results/speed_vs_error/summary.md); fast: the 23
+    # pours of data/studies/ellipses/ellipses_runs.csv, wall_s 116-3583 s, 4.3 h in all; the small
+    # case: 33 CPU s, 47 s wall (measured 2026-12-18 at 96414bf on the loaded box).
     from warpgrain.measure.inputs import parse_floats
     from warpgrain.measure.studies import study_ellipses
     from warpgrain.sim import get_preset
 
     check_output_dir(out)
     get_preset(preset)
+    if aspects_old_spelling is not None:
+        aspects = aspects_old_spelling
     parts = [p for p in aspects.split(",") if p.strip()]
     values = parse_floats(aspects, len(parts), "--A")
     summary = study_ellipses(
@@ -465,7 +558,14 @@ def vae_train(
 ) -> None:
     """Train the shape VAE (resumable: rerun the same command after a kill); print a JSON summary
     on stdout (epoch lines go to stderr) and a verdict line on stderr: usable, or a warning saying
-    why not (held-out IoU < 0.9 or fewer than half the 121 S-grid decodes valid)."""
+    why not (held-out IoU < 0.9 or fewer than half the 121 S-grid decodes valid).
+
+    Run time on this 2-core CPU box at --width 0.25: 5-13 ms per image and epoch, so the defaults
+    (9,000 training images, 30 epochs) take 20-60 min; --data synthetic:500 --epochs 2 about 20 s.
+    """
+    # Run times: 4.7 ms per image-epoch for --data synthetic:500 --epochs 2 --threads 1 (19 s wall,
+    # measured 2026-12-18 at 96414bf); 12.8 ms in data/vae/vae.json (928 images x 80 epochs in
+    # 950 s, one thread, loaded box).
     from warpgrain.vae.train import TrainConfig, train
 
     check_output_dir(out)
@@ -506,7 +606,7 @@ def vae_eval(
 @vae_app.command("decode")
 def vae_decode(
     z3: float = typer.Option(None, "--z3", help="Point (0, -4, z3, z4, 0, ...) of the paper's plane S."),
-    z4: float = typer.Option(None, "--z4"),
+    z4: float = typer.Option(None, "--z4", help="The z4 coordinate of that point of S (with --z3)."),
     z: str = typer.Option(None, "--z",
                           help="Or a whole z_L: comma-separated values (missing ones are 0)."),
     m_per_px: float = typer.Option(0.045, "--m-per-px",
@@ -627,7 +727,15 @@ def sweep_rca(
 
     Each finished pour is one row in the store; rerunning the same command runs only what is
     missing (after a crash, Ctrl-C, or a killed job). Prints a JSON summary.
+
+    Run time on this 2-core CPU box: --dry-run counts the pours first. The defaults on the shipped
+    library are 960 pours of 900 grains at --preset paper: 110-420 CPU-h (2 workers: 2-9 days);
+    --preset fast 24-40 CPU-h; --R 0.7 --C 1.0 --A 0.7 --repeats 1 --n 300 --preset fast about 1 min.
     """
+    # Run times: `--dry-run` on data/library/rca.sqlite: 192 grid points x 5 repeats = 960 tasks
+    # (2026-12-18); per pour 7-26 CPU-min paper (benchmarks/results/speed_vs_error/summary.md) and
+    # 1.5-2.5 CPU-min fast (benchmarks/results/pour_plan.jsonl); the small case on the shipped
+    # library: 32 CPU s, 40 s wall (measured 2026-12-18 at 96414bf on the loaded box).
     from warpgrain.measure.scene import plan_scene
     from warpgrain.sweep.rca import RCASweep, run_rca_sweep
 
