@@ -184,6 +184,10 @@ def run(argv: list[str] | None = None) -> dict[str, Any]:
     if args.t_max is not None and not (math.isfinite(args.t_max) and args.t_max > 0):
         raise UserError(f"--t-max must be a positive number of seconds, got {args.t_max}")
     bounds = parse_bounds(args.bounds)
+    if not args.stand_in:
+        from warpgrain.warp_runtime import check_device
+
+        args.device = check_device(args.device)  # each pour would fail in its worker instead
     if args.vae is not None and not os.path.isfile(args.vae):
         raise UserError(f"VAE bundle not found: {args.vae}")
     # runs/ (ignored by git), not data/: a run writes ~2 MB of recording per packing.
@@ -207,6 +211,10 @@ def run(argv: list[str] | None = None) -> dict[str, Any]:
             t_max=args.t_max,
         )
         _check_vae(args.vae)
+        from warpgrain.warp_runtime import init_warp
+
+        # Started here so the workers started after it drop the CUDA-driver notice too.
+        init_warp(args.device)
     store = None
     if args.store:
         from optimize.store import open_store

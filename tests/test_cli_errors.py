@@ -77,10 +77,48 @@ CASES = {
 }
 
 
+LIBRARY = str(ROOT / "data" / "library" / "rca.sqlite")
+SWEEP = ["-m", "warpgrain.cli", "sweep", "rca", "--library", LIBRARY, "--n", "10"]
+
+BAD_INPUT = {
+    # Every argument is checked before the first pour, GA run or epoch (issue 18 item 3).
+    "pluviate --t-max nan": ([*PLUVIATE, "--t-max", "nan", "--out", "o"], "--t-max must be a positive"),
+    "pluviate --box 5,5": ([*PLUVIATE, "--box", "5,5", "--out", "o"], "--box width 5 m is narrower"),
+    "pluviate --rve-diameter -3": ([*PLUVIATE, "--rve-diameter", "-3", "--out", "o"],
+                                   "--rve-diameter must be a positive"),
+    "pluviate --workers -1": ([*PLUVIATE, "--workers", "-1", "--out", "o"], "--workers must be at least 0"),
+    "pluviate --device foo": ([*PLUVIATE, "--device", "foo", "--out", "o"], "--device must be cpu, cuda"),
+    "pluviate --device cuda:x": ([*PLUVIATE, "--device", "cuda:x", "--out", "o"], "--device must be cpu"),
+    "library build --out /proc/l.sqlite": (["-m", "warpgrain.cli", "library", "build", "--out",
+                                            "/proc/l.sqlite", "--points", "0"], "cannot write in /proc"),
+    "library build --training -5": (["-m", "warpgrain.cli", "library", "build", "--out", "l.sqlite",
+                                     "--training", "-5"], "--training must be at least 0"),
+    "sweep rca --store /proc/s.sqlite": ([*SWEEP, "--store", "/proc/s.sqlite"], "--store: cannot write"),
+    "sweep rca --store adir": ([*SWEEP, "--store", "adir"], "--store adir is a folder"),
+    "sweep rca --csv /proc/x.csv": ([*SWEEP, "--store", "s.sqlite", "--csv", "/proc/x.csv"],
+                                    "--csv: cannot write in /proc"),
+    "sweep rca --device foo": ([*SWEEP, "--store", "s.sqlite", "--device", "foo"], "--device must be"),
+    "vae train --data missing.csv": (["-m", "warpgrain.cli", "vae", "train", "--out", "o", "--data",
+                                      "missing.csv"], "data source not found: missing.csv"),
+    "plot latent-grid --step 0": (["-m", "warpgrain.cli", "plot", "latent-grid", "--step", "0", "--out",
+                                   "x.png"], "--step and --bound must be positive"),
+    "optimize --device foo": (["-m", "optimize", "--device", "foo", "--out", "o"], "--device must be"),
+}
+
+
 @NO_PROC
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_unwritable_output_exits_2_with_one_line_and_leaves_nothing(work: Path, case: str) -> None:
-    argv, message = CASES[case]
+    _check_refused(work, *CASES[case])
+
+
+@NO_PROC
+@pytest.mark.parametrize("case", sorted(BAD_INPUT))
+def test_bad_argument_exits_2_with_one_line_before_any_work_and_leaves_nothing(work: Path, case: str) -> None:
+    _check_refused(work, *BAD_INPUT[case])
+
+
+def _check_refused(work: Path, argv: list[str], message: str) -> None:
     if "LIB" in argv:
         lib = _library(work.parent)  # outside the compared folder
         argv = [str(lib) if a == "LIB" else a for a in argv]
@@ -89,7 +127,7 @@ def test_unwritable_output_exits_2_with_one_line_and_leaves_nothing(work: Path, 
     lines = p.stderr.strip().splitlines()
     assert p.returncode == 2, p.stderr
     assert len(lines) == 1 and lines[0].startswith("error:") and message in lines[0], p.stderr
-    assert _listing(work) == before, case
+    assert _listing(work) == before, argv
     assert (work / "existing.txt").read_text() == "keep me\n"
 
 

@@ -122,6 +122,24 @@ def require_file(path: Path, what: str) -> Path:
     return path
 
 
+def require_at_least(value: int, least: int, option: str, meaning: str = "") -> int:
+    """``value`` if it is >= ``least``; a `UserError` naming ``option`` otherwise (``meaning``:
+    what the smallest value does, e.g. "0 = one per core")."""
+    if value < least:
+        raise UserError(f"{option} must be at least {least}{f' ({meaning})' if meaning else ''}, got {value}")
+    return value
+
+
+def require_device(device: str) -> str:
+    """``--device`` checked before any work, then Warp started for it (`warpgrain.warp_runtime`:
+    on a CPU run without the CUDA-driver notice; worker pools started after this do the same)."""
+    from warpgrain.warp_runtime import check_device, init_warp
+
+    name = check_device(device)
+    init_warp(name)
+    return name
+
+
 # =============================================================================== shape: describe
 @app.command()
 def describe(
@@ -201,6 +219,15 @@ def library_build(
     from warpgrain.clone import CloneParams
     from warpgrain.clone.library import build_grid_library, build_training_library
 
+    # Every argument before the first GA run; a file it cannot create would fail in SQLite's
+    # own words (a traceback) after the workers started.
+    if out.is_dir():
+        raise UserError(f"--out {out} is a folder; give a library file path")
+    check_output_file(out)
+    require_at_least(training, 0, "--training", "0 = the grid library")
+    require_at_least(workers, 0, "--workers", "0 = one per core")
+    require_at_least(probe, 0, "--probe", "0 = never skip")
+    require_at_least(max_generations, 0, "--max-generations")
     params = CloneParams(max_generations=max_generations)
     t0 = _time.perf_counter()
     count = [0]
@@ -376,6 +403,7 @@ def pluviate(
         raise UserError(f"--n must be at least 1 grain, got {n}")
     if repeats < 1:
         raise UserError(f"--repeats must be at least 1, got {repeats}")
+    require_at_least(workers, 0, "--workers", "0 = one per core")
     box_wh = _parse_box(box)
     plan_scene(n, box_wh, rve_diameter)  # a bad or impossible RVE fails here, before any work
     check_t_max(t_max)
@@ -385,6 +413,7 @@ def pluviate(
 
     get_preset(preset)  # unknown preset: a clear error before any work
     shapes = load_shapes(shape, library, rca, area)
+    require_device(device)
     created = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
     record_path = out / "packing.rrd" if record else None
@@ -452,6 +481,7 @@ def study_rve_cmd(
 
     check_output_dir(out)
     get_preset(preset)
+    require_device(device)
     files = list(shape) or _default_study_shape()
     shapes = load_shapes(files, area=area)
     summary = study_rve(
@@ -507,6 +537,7 @@ def study_ellipses_cmd(
 
     check_output_dir(out)
     get_preset(preset)
+    require_device(device)
     if aspects_old_spelling is not None:
         aspects = aspects_old_spelling
     parts = [p for p in aspects.split(",") if p.strip()]
@@ -574,7 +605,15 @@ def vae_train(
     config = TrainConfig(sources=list(data), width=width, epochs=epochs, batch_size=batch_size, lr=lr,
                          beta=beta, kl_warmup=kl_warmup, held_out=held_out, seed=seed, flip_augment=flip,
                          threads=threads or None, progress=progress)
-    summary = train(config, out, export=export)
+    created = not out.exists()
+    try:
+        summary = train(config, out, export=export)
+    except BaseException:
+        # A source refused before the first epoch (missing file, empty library) must not leave an
+        # empty run folder behind.
+        if created and out.is_dir() and not any(out.iterdir()):
+            out.rmdir()
+        raise
     print_json(summary)
     if "verdict" in summary:
         typer.echo(("verdict: " if summary["usable"] else "warning: model ") + summary["verdict"], err=True)
@@ -664,9 +703,13 @@ def plot_latent_grid_cmd(
     bound: float = typer.Option(4.0, help="Grid half-width: z3, z4 in [-bound, bound]."),
 ) -> None:
     """The paper's Fig. 1c: grains decoded on the grid in S, broken decodes marked."""
+    import math
+
     from warpgrain.plots import plot_latent_grid
     from warpgrain.vae.latent import s_grid, s_grid_points
 
+    if not (math.isfinite(step) and step > 0 and math.isfinite(bound) and bound > 0):
+        raise UserError(f"--step and --bound must be positive numbers, got --step {step} --bound {bound}")
     check_output_file(out, parents=True)  # the figure writer creates missing folders
     vae = _load_vae(weights)
     grid = s_grid(step, bound)
@@ -750,6 +793,15 @@ def sweep_rca(
         R=_sweep_floats(R, "--R"), C=_sweep_floats(C, "--C"), A=_sweep_floats(A, "--A"),
     )
     spec.material()  # an unknown preset fails here, before any work
+    require_at_least(workers, 0, "--workers", "0 = one per core")
+    if not dry_run:  # a dry run writes nothing
+        if store.is_dir():
+            raise UserError(f"--store {store} is a folder; give a results store file path")
+        check_output_file(store, "--store")
+        for path, option in ((csv_out, "--csv"), (parquet_out, "--parquet")):
+            if path is not None:
+                check_output_file(path, option)
+        require_device(device)
     summary = run_rca_sweep(
         spec, store, backend=backend, n_workers=workers or None, scheduler=scheduler, progress=progress,
         dry_run=dry_run,
