@@ -51,6 +51,7 @@ from optimize.search import SearchConfig, run_search
 from optimize.space import S_BOUNDS, grid_points
 from optimize.store import open_store
 from warpgrain.errors import UserError
+from warpgrain.paths import write_text_atomic
 
 TOLERANCE = 0.01
 """Within 1% of the grid's best value: value >= best - 0.01 |best|."""
@@ -238,11 +239,7 @@ def main(argv: list[str] | None = None) -> None:
         report["real"] = [
             bench_real(grid_res, args.grid, obj, args.budget, args.workers) for obj in objectives
         ]
-    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-    tmp = args.out + ".tmp"
-    with open(tmp, "w") as f:
-        json.dump(report, f, indent=1)
-    os.replace(tmp, args.out)
+    write_text_atomic(args.out, json.dumps(report, indent=1))
 
     print(report["what"])
     print(

@@ -58,6 +58,8 @@ from typing import Any
 
 import numpy as np
 
+from warpgrain.paths import write_text_atomic
+
 ROWS = ("friction", "types", "record", "graph", "walls", "sleep_code", "sleep_settled", "sleep_drop", "sleep")
 
 
@@ -673,13 +675,6 @@ def summary_lines(name: str, row: dict[str, Any]) -> list[str]:
     return []
 
 
-def write_atomic(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=300, help="grains of the settled packing and of the pour")
@@ -699,7 +694,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     if args.md_only:
         out = Path(args.out)
         result = json.loads(out.with_suffix(".json").read_text())
-        write_atomic(out.with_suffix(".md"), markdown(result))
+        write_text_atomic(out.with_suffix(".md"), markdown(result))
         return result
     args.steps += args.steps % 2
     args.warm += args.warm % 2
@@ -750,8 +745,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         row["load_average_end"] = list(os.getloadavg())
         result["rows"][name] = row
         result["load_average_end"] = list(os.getloadavg())
-        write_atomic(jpath, json.dumps(result, indent=1) + "\n")
-        write_atomic(out.with_suffix(".md"), markdown(result))
+        write_text_atomic(jpath, json.dumps(result, indent=1) + "\n")
+        write_text_atomic(out.with_suffix(".md"), markdown(result))
         print(f"{name}: {row['row_wall_s']:.1f} s wall, {row['row_cpu_s']:.1f} s CPU", file=sys.stderr,
               flush=True)
     return result

@@ -25,6 +25,8 @@ import time
 
 import numpy as np
 
+from warpgrain.paths import write_text_atomic
+
 
 def shapes_for(kind: str):
     from warpgrain.shape.grain import Grain
@@ -111,10 +113,7 @@ def main(argv: list[str] | None = None) -> dict:
     text = json.dumps(result, indent=2)
     print(text)
     if args.out:
-        tmp = args.out + ".tmp"
-        with open(tmp, "w") as f:
-            f.write(text + "\n")
-        os.replace(tmp, args.out)
+        write_text_atomic(args.out, text + "\n")
     return result
 
 

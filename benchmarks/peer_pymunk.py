@@ -137,6 +137,8 @@ from typing import Any
 
 import numpy as np
 
+from warpgrain.paths import write_text_atomic
+
 ROOT = Path(__file__).resolve().parents[1]
 LIBRARY_POINTS = {"convex": (0.5, 1.0, 0.4), "nonconvex": (0.5, 0.8, 0.8)}
 """(R, C, A) grid points of the pinned library grains (``benchmarks/scenes/<scene>.csv``)."""
@@ -1002,14 +1004,6 @@ def run_peer(args: argparse.Namespace) -> dict[str, Any]:
 
 
 # ================================================================== output
-def write_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` via a temporary file and os.replace."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 PEER_NAMES = {"pymunk": "pymunk", "box2d": "Box2D"}
 """How the markdown names each peer."""
 
@@ -1312,7 +1306,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
 
     if args.md_only:
         stored = json.loads(Path(args.out).read_text())
-        write_atomic(Path(args.md), markdown(stored))
+        write_text_atomic(Path(args.md), markdown(stored))
         return stored
     import warp as wp
 
@@ -1332,8 +1326,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             stored.setdefault("runs", {})[run_key(result)] = result
         else:
             stored.setdefault("pymunk_variants", {})[_variant_key(result)] = result
-        write_atomic(out, json.dumps(stored, indent=2) + "\n")
-        write_atomic(Path(args.md), markdown(stored))
+        write_text_atomic(out, json.dumps(stored, indent=2) + "\n")
+        write_text_atomic(Path(args.md), markdown(stored))
     return result
 
 

@@ -53,6 +53,7 @@ from typing import Any
 import numpy as np
 
 from warpgrain.measure.run import write_json_atomic
+from warpgrain.paths import atomic_path, save_figure, write_text_atomic
 
 HERE = Path(__file__).resolve().parent
 DEFAULT_RESULTS = HERE / "results" / "speed_vs_error"
@@ -481,12 +482,10 @@ def _fmt(v: Any) -> str:
 
 def write_report(results: Path, summary: dict[str, Any], command: str) -> None:
     rows = summary["rows"]
-    tmp = results / "summary.csv.tmp"
-    with open(tmp, "w", newline="") as f:
+    with atomic_path(results / "summary.csv") as tmp, open(tmp, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=COLUMNS, extrasaction="ignore")
         w.writeheader()
         w.writerows(rows)
-    os.replace(tmp, results / "summary.csv")
     write_json_atomic(results / "summary.json", summary)
 
     choice = summary["choice"]
@@ -536,9 +535,7 @@ def write_report(results: Path, summary: dict[str, Any], command: str) -> None:
     targets = _targets(rows, choice.get("setting"))
     if targets:
         lines += ["", "## Speed targets (issue 6, this machine, one process)", ""] + targets
-    tmp = results / "summary.md.tmp"
-    tmp.write_text("\n".join(lines) + "\n")
-    os.replace(tmp, results / "summary.md")
+    write_text_atomic(results / "summary.md", "\n".join(lines) + "\n")
     plot_pareto(results, summary)
 
 
@@ -625,10 +622,7 @@ def plot_pareto(results: Path, summary: dict[str, Any]) -> None:
         fontsize=11,
     )
     fig.tight_layout(rect=(0, 0, 0.85, 0.95))
-    tmp = results / "pareto.tmp.png"
-    fig.savefig(tmp, dpi=120)
-    plt.close(fig)
-    os.replace(tmp, results / "pareto.png")
+    save_figure(fig, results / "pareto.png", dpi=120)
 
 
 def cmd_report(args: argparse.Namespace) -> None:

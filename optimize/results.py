@@ -4,24 +4,21 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from typing import Any
 
 import numpy as np
 
 from optimize.objective import objective_value
+from warpgrain.paths import write_text_atomic
 
 # Fields of a stored record that are too big for every history entry (the grain polygon).
 _BULKY = ("vertices",)
 
 
 def write_json(path: str, obj: Any) -> None:
-    """Write ``obj`` as JSON to ``path`` atomically (tmp file + os.replace)."""
-    tmp = f"{path}.tmp{os.getpid()}"
-    with open(tmp, "w") as f:
-        json.dump(obj, f, indent=1, default=_default, allow_nan=False)
-        f.write("\n")
-    os.replace(tmp, path)
+    """Write ``obj`` as JSON to ``path`` (strict JSON: NaN refused) through
+    `warpgrain.paths.atomic_path`: never half-written, nothing left behind if it fails."""
+    write_text_atomic(path, json.dumps(obj, indent=1, default=_default, allow_nan=False) + "\n")
 
 
 def _default(o: Any) -> Any:

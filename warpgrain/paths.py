@@ -4,7 +4,10 @@ A command that is going to write FILE or into DIR asks `check_output_file` / `ch
 first, so a path it could never write (an existing folder where a file goes, a file where a folder
 goes, a missing or read-only parent such as ``/proc``) is refused with one `UserError` line before
 a pour or GA run is spent on it. `atomic_path` then writes the file under a temporary name in the
-same folder and renames it into place, removing the temporary file if anything fails.
+same folder and renames it into place, removing the temporary file if anything fails: every file
+warpgrain writes goes through it (`write_text_atomic` for text, `save_figure` for matplotlib
+figures), so a reader never meets a
+half-written file and a failed write leaves the old one as it was.
 
 A leaf module (standard library and `warpgrain.errors` only): every layer may use it.
 """
@@ -16,6 +19,7 @@ import os
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 from warpgrain.errors import UserError
 
@@ -79,3 +83,30 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     finally:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
+
+
+def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
+    """Write ``text`` to ``path`` through `atomic_path`, creating missing parent folders. Returns
+    ``path`` as a `Path`."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(p) as tmp:
+        tmp.write_text(text)
+    return p
+
+
+def save_figure(fig: Any, path: str | os.PathLike, **savefig_kwargs: Any) -> Path:
+    """Save the matplotlib figure ``fig`` to ``path`` through `atomic_path` (missing parent folders
+    are created; the format follows the suffix) and close it, also when saving fails, so a failed
+    figure neither leaves a file behind nor keeps its memory. ``savefig_kwargs`` go to
+    ``fig.savefig`` (e.g. ``dpi=130``). Returns ``path`` as a `Path`."""
+    p = Path(path)
+    try:
+        p.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_path(p) as tmp:
+            fig.savefig(tmp, **savefig_kwargs)
+    finally:
+        import matplotlib.pyplot as plt  # only here: this module imports nothing heavy
+
+        plt.close(fig)
+    return p

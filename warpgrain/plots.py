@@ -1,6 +1,7 @@
 """The paper's figures, drawn from stored results (matplotlib, Agg backend, PNG files).
 
 Each figure function takes plain data (arrays, records) and an output path, and returns the path.
+Every figure is written by `warpgrain.paths.save_figure` (atomically, parent folders created).
 """
 
 from __future__ import annotations
@@ -10,6 +11,8 @@ from pathlib import Path
 from typing import Any
 
 import matplotlib
+
+from warpgrain.paths import save_figure
 
 matplotlib.use("Agg")
 
@@ -88,16 +91,7 @@ def plot_gallery(
     n_holes = len(tried - set(shown))
     fig.suptitle(f"GA grains on the (R, C, A) grid: {len(shown)} filled, {n_holes} holes (empty boxes)")
     fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    from warpgrain.paths import atomic_path
-
-    try:
-        with atomic_path(out) as tmp:
-            fig.savefig(tmp, dpi=120)
-    finally:
-        plt.close(fig)
-    return out
+    return save_figure(fig, out, dpi=120)
 
 
 # =============================================================================== latent grid (Fig. 1c)
@@ -165,13 +159,7 @@ def plot_latent_grid(
     ax.set_ylabel(r"$z_{L,4}$")
     ax.set_title(title or f"decoded grains on S = (0, -4, z3, z4, 0, ..., 0): {n - n_bad}/{n} valid")
     fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f"{out.stem}.tmp{out.suffix}")
-    fig.savefig(tmp, dpi=130)
-    plt.close(fig)
-    tmp.replace(out)
-    return out
+    return save_figure(fig, out, dpi=130)
 
 
 # =============================================================================== studies (Figs. 8, 9)
@@ -220,11 +208,7 @@ def plot_rve_fluctuation(
     if len(curves) <= 10:
         ax.legend(fontsize=7, ncol=2)
     fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out)
 
 
 def plot_ellipses(
@@ -270,11 +254,7 @@ def plot_ellipses(
         ax.set_title(title, fontsize=9)
     ax.legend(fontsize=7, loc="lower right")
     fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out)
 
 
 # =============================================================================== RCA maps (Fig. 5)
@@ -363,13 +343,7 @@ def plot_rca_maps(
     blank = "grey x = GA found no grain, blank = not simulated" if hole_cells else "blank = no result"
     fig.suptitle(title or f"mean phi and Z over (R, A) per convexity C: {n_points} grid points, "
                  f"{reps} repeat(s) each; {blank}")
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f"{out.stem}.tmp{out.suffix}")
-    fig.savefig(tmp, dpi=150)
-    plt.close(fig)
-    tmp.replace(out)
-    return out
+    return save_figure(fig, out, dpi=150)
 
 # =============================================================================== latent maps (Fig. 7)
 # (optimizer plots go here)
@@ -476,10 +450,4 @@ def plot_latent_maps(
     if title:
         fig.suptitle(title)
     fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f"{out.stem}.tmp{out.suffix}")
-    fig.savefig(tmp, dpi=130)
-    plt.close(fig)
-    tmp.replace(out)
-    return out
+    return save_figure(fig, out, dpi=130)

@@ -40,7 +40,6 @@ import os
 import sys
 import time
 from collections.abc import Sequence
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -489,14 +488,13 @@ def material_with(preset: str, **changes: Any) -> Any:
 
 
 def write_json_atomic(path: str | os.PathLike, obj: Any) -> None:
-    """Write ``obj`` as JSON to ``path`` via a temporary file and os.replace (never half-written)."""
+    """Write ``obj`` as JSON to ``path`` (numpy scalars and arrays as numbers and lists; missing
+    parent folders created) through `warpgrain.paths.atomic_path`: never half-written."""
     import json
 
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    tmp = p.with_name(f".{p.name}.tmp{os.getpid()}")
-    tmp.write_text(json.dumps(obj, indent=2, default=_json_default) + "\n")
-    os.replace(tmp, p)
+    from warpgrain.paths import write_text_atomic
+
+    write_text_atomic(path, json.dumps(obj, indent=2, default=_json_default) + "\n")
 
 
 def _json_default(o: Any) -> Any:

@@ -26,6 +26,7 @@ from warpgrain.errors import UserError
 from warpgrain.measure.run import check_t_max, material_with, run_pluviation, write_json_atomic
 from warpgrain.measure.rve import rve_diameters, z_against_diameter, z_fluctuation
 from warpgrain.measure.scene import plan_scene
+from warpgrain.paths import atomic_path
 from warpgrain.shape.grain import Grain
 
 PAPER_ELLIPSE_A = (1.0, 0.9, 0.8, 0.7, 0.6, 0.5, 0.4, 0.3)
@@ -66,20 +67,16 @@ def _check_settings(out: Path, settings: dict[str, Any]) -> None:
 
 
 def _savez_atomic(path: Path, **arrays: np.ndarray) -> None:
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    with open(tmp, "wb") as f:
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
         np.savez_compressed(f, **arrays)
-    os.replace(tmp, path)
 
 
 def _write_csv_atomic(path: Path, header: Sequence[str], rows: Sequence[Sequence[Any]]) -> None:
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    with open(tmp, "w", newline="") as f:
+    with atomic_path(path) as tmp, open(tmp, "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(header)
         for r in rows:
             w.writerow([f"{v:.6g}" if isinstance(v, float) else v for v in r])
-    os.replace(tmp, path)
 
 
 Log = Callable[[str], None]

@@ -44,6 +44,7 @@ from typing import Any, NamedTuple
 
 from warpgrain import __version__
 from warpgrain.errors import UserError
+from warpgrain.paths import atomic_path
 
 __all__ = [
     "APPLICATION_ID",
@@ -516,15 +517,8 @@ class ResultStore:
                 data[c] = pa.array([None if v is None else str(v) for v in values], pa.string())
         tbl = pa.table(data)
         target = Path(path)
-        fd, tmp = tempfile.mkstemp(prefix=target.name + ".", suffix=".tmp", dir=target.parent or ".")
-        os.close(fd)
-        try:
+        with atomic_path(target) as tmp:
             pq.write_table(tbl, tmp)
-            _chmod_default(tmp)
-            os.replace(tmp, target)
-        finally:
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(tmp)
         return target
 
     # ------------------------------------------------------------------------------ lifetime
@@ -562,15 +556,10 @@ def _columns(rows: list[dict]) -> list[str]:
 
 @contextlib.contextmanager
 def _atomic(target: Path, mode: str, **kw: Any) -> Iterator[Any]:
-    fd, tmp = tempfile.mkstemp(prefix=target.name + ".", suffix=".tmp", dir=target.parent or ".")
-    try:
-        with os.fdopen(fd, mode, **kw) as fh:
-            yield fh
-        _chmod_default(tmp)
-        os.replace(tmp, target)
-    finally:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
+    """An open file (``open(.., mode, **kw)``) that becomes ``target`` when the block ends without
+    an error (`warpgrain.paths.atomic_path`)."""
+    with atomic_path(target) as tmp, open(tmp, mode, **kw) as fh:
+        yield fh
 
 
 def _chmod_default(path: str) -> None:

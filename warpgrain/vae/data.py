@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from warpgrain.errors import UserError
+from warpgrain.paths import atomic_path
 from warpgrain.shape.grain import Grain, ShapeError, periodic_spline, read_polygon_csv
 from warpgrain.shape.raster import IMAGE_SIZE, grain_to_image
 
@@ -242,10 +243,11 @@ def load_images(
         descriptions.append(f"{desc}: {len(imgs)} images")
     images = np.concatenate(chunks, axis=0)
     if cache is not None:
-        tmp = f"{cache}.tmp{os.getpid()}.npz"
-        np.savez_compressed(tmp, key=key, n=len(images), bits=np.packbits(images.ravel()),
-                            descriptions=np.array(descriptions), sources=np.array([str(s) for s in sources]))
-        os.replace(tmp, cache)
+        # to a file object: np.savez would append ".npz" to a path that lacks it
+        with atomic_path(cache) as tmp, open(tmp, "wb") as f:
+            np.savez_compressed(f, key=key, n=len(images), bits=np.packbits(images.ravel()),
+                                descriptions=np.array(descriptions),
+                                sources=np.array([str(s) for s in sources]))
     return images, descriptions
 
 

@@ -33,6 +33,7 @@ import numpy as np
 import torch
 
 from warpgrain.errors import UserError
+from warpgrain.paths import atomic_path
 from warpgrain.shape.grain import Grain, ShapeError
 from warpgrain.shape.raster import IMAGE_SIZE, VAE_M_PER_PX, grains_to_images, image_to_grain
 from warpgrain.vae.model import ShapeVAEModel, VAEConfig
@@ -251,9 +252,8 @@ def save_bundle(path: str | os.PathLike, model: ShapeVAEModel, pca: LatentPCA, m
         "pca": pca.to_tensors(),
         "meta": json.dumps(meta),
     }
-    tmp = path.with_name(f"{path.name}.tmp{os.getpid()}")
-    torch.save(bundle, tmp)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        torch.save(bundle, tmp)
     return path
 
 

@@ -39,6 +39,7 @@ import numpy as np
 import torch
 
 from warpgrain.errors import UserError
+from warpgrain.paths import atomic_path, save_figure, write_text_atomic
 from warpgrain.vae.data import load_images, split_indices
 from warpgrain.vae.model import ShapeVAEModel, VAEConfig, n_parameters, vae_loss
 
@@ -108,15 +109,8 @@ class TrainConfig:
 
 
 def _atomic_torch_save(obj: Any, path: Path) -> None:
-    tmp = path.with_name(f"{path.name}.tmp{os.getpid()}")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
-
-
-def _atomic_write_text(text: str, path: Path) -> None:
-    tmp = path.with_name(f"{path.name}.tmp{os.getpid()}")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        torch.save(obj, tmp)
 
 
 def _lr_at(config: TrainConfig, epoch: int) -> float:
@@ -190,11 +184,7 @@ def plot_history(history: list[dict[str, float]], path: Path) -> Path:
     ax2.set_xlabel("epoch")
     ax2.set_ylabel("held-out reconstruction IoU")
     fig.tight_layout()
-    tmp = path.with_name(f"tmp{os.getpid()}_{path.name}")
-    fig.savefig(tmp, dpi=100)
-    plt.close(fig)
-    os.replace(tmp, path)
-    return path
+    return save_figure(fig, path, dpi=100)
 
 
 def _check_resume(saved: dict[str, Any], config: TrainConfig, out: Path) -> None:
@@ -297,7 +287,7 @@ def train(config: TrainConfig, out_dir: str | os.PathLike, export: str | os.Path
         _atomic_torch_save({"model": model.state_dict(), "optimizer": opt.state_dict(), "epoch": epoch + 1,
                             "history": json.dumps(history), "config": json.dumps(config.to_dict()),
                             "train_s": train_s}, ckpt_path)
-        _atomic_write_text(json.dumps(history, indent=1), out / "history.json")
+        write_text_atomic(out / "history.json", json.dumps(history, indent=1))
         plot_history(history, out / "loss.png")
         bar.write(f"epoch {epoch + 1}/{config.epochs}: train {history[-1]['train_loss']:.1f}, held-out "
                   f"{ev['loss']:.1f} (BCE {ev['recon']:.1f}, KL {ev['kl']:.1f}), IoU {ev['iou']:.4f}, "
@@ -315,7 +305,7 @@ def train(config: TrainConfig, out_dir: str | os.PathLike, export: str | os.Path
     if not finished:
         return summary
     summary.update(finish(model, images_u8[train_idx], images_u8[test_idx], config, summary, bundle_path))
-    _atomic_write_text(json.dumps(summary, indent=1), out / "summary.json")
+    write_text_atomic(out / "summary.json", json.dumps(summary, indent=1))
     if export is not None:
         _copy_bundle(bundle_path, Path(export))
     return summary
@@ -380,6 +370,5 @@ def _copy_bundle(src: Path, dst: Path) -> None:
              (src.parent / "loss.png", dst.with_name(f"{dst.stem}_loss.png"))]
     for a, b in pairs:
         if a.exists():
-            tmp = b.with_name(f"{b.name}.tmp{os.getpid()}")
-            shutil.copyfile(a, tmp)
-            os.replace(tmp, b)
+            with atomic_path(b) as tmp:
+                shutil.copyfile(a, tmp)
