@@ -89,3 +89,27 @@ def test_neighbour_list_lists_each_grains_partners_in_ascending_order():
 def test_unknown_specialisation_is_a_user_error():
     with pytest.raises(UserError):
         Model([disk_grain(1.0)], [0], "fast", specialise={"no_such_thing"})
+
+
+def test_stencil_cache_changes_no_bit_and_saves_level_set_samples():
+    """The refinement stencils reuse the exact distances of the node scan ("stencil_cache"): a
+    frictional pour of non-convex and elongated grains (two-hump, curved and flat contacts) takes
+    the same steps bit for bit as the narrowphase that evaluates every stencil node again, with
+    fewer level-set samples."""
+    from shape_cases import c_shape, ellipse
+
+    from warpgrain.shape.grain import Grain
+    from warpgrain.sim.model import SPECIALISATIONS
+
+    shapes = [Grain.from_polygon(c_shape(0.8, 0.5), n_nodes=60),
+              Grain.from_polygon(ellipse(1.15, 0.5, n=400), n_nodes=48), disk_grain(0.9, n_nodes=40)]
+    out, samples = [], []
+    for spec in (set(SPECIALISATIONS) - {"stencil_cache"}, True):
+        model, state = small_pour(get_preset("fast"), shapes=shapes, n=36, specialise=spec)
+        assert model.stencil_cache is (spec is True)
+        report = Solver(model).run(state, max_steps=5000, until_rest=False)
+        assert report.contacts > 10
+        out.append(state.numpy())
+        samples.append(report.ls_samples)
+    assert same(out[0], out[1])
+    assert samples[1] < 0.97 * samples[0]

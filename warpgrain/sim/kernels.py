@@ -14,6 +14,9 @@ per-grain type and a scene without sleep compiles no sleep code. Each kernel doe
   set of grain b (bilinear interpolation) and the other way round. Node *chunks* (runs of ~sqrt(N)
   consecutive boundary nodes with a bounding circle) outside b's bounding circle are skipped
   whole, then single nodes outside it, so only nodes near the other grain are ever sampled.
+  Each patch's refinement stencil (its nearest node and two on either side) reads the exact
+  distances the scan already computed from a small per-patch cache keyed by node index (same
+  bits; the "stencil_cache" specialisation) and evaluates only the nodes the scan screened out.
 - ``wall_forces``: one thread per grain against every half-plane wall.
 - ``integrate``: symplectic (semi-implicit) Euler for x, y, angle; global damping of touching
   grains; clears the force accumulators; caches (cos, sin) of the new angle.
@@ -67,13 +70,21 @@ LEHMER_Q = 12
 """Order of the Lehmer mean that defines a patch's depth (see the `warpgrain.sim` docstring);
 `upow` hard-codes it."""
 
-# patch scratch rows: float fields ...
+# patch scratch rows: float fields (the patch's sums and markers) ...
 (PF_PX, PF_PY, PF_DMAX, PF_EXT, PF_SQ, PF_SQ1, PF_AX, PF_AY, PF_MX, PF_MY, PF_BQ, PF_BM, PF_DX,
  PF_DY, PF_BEST, PF_SECOND) = range(16)
-NPF = 16
-# ... and int fields
+N_STENCIL = 5
+"""Nodes of a patch's refinement stencil: its nearest-to-contact node and two on either side."""
+PF_ST_D = 16
+PF_ST_GX = PF_ST_D + N_STENCIL
+PF_ST_GY = PF_ST_GX + N_STENCIL
+"""... then the stencil cache (`st_put`, `st_node`): depth and level-set gradient (b's frame) of
+stencil node PI_BEST - 2 + m in field PF_ST_* + m, as the scan computed them ..."""
+NPF = PF_ST_GY + N_STENCIL
+# ... and int fields (the stencil cache's node index of each entry last)
 PI_CNT, PI_FIRST, PI_LAST, PI_BEST, PI_SECOND = range(5)
-NPI = 5
+PI_ST_K = 5
+NPI = PI_ST_K + N_STENCIL
 EDGE_SUB = 4
 """The candidate-edge lists of the exact distance live on a grid EDGE_SUB x finer than the level
 set: a cell's list holds every edge within |phi(centre)| + 2 x its half-diagonal, so finer cells
@@ -614,10 +625,14 @@ def _remapper(dtype: str, frictional: bool, sleeping: bool) -> SimpleNamespace:
 
 
 @functools.cache
-def get_kernels(dtype: str, frictional: bool, single_type: bool, sleeping: bool = False) -> SimpleNamespace:
+def get_kernels(dtype: str, frictional: bool, single_type: bool, sleeping: bool = False,
+                stencil_cache: bool = True) -> SimpleNamespace:
     """Kernels and structs for float type ``dtype`` ("float32" | "float64") and a scene that is
     ``frictional`` (mu > 0), has one grain type (``single_type``) or several, and lets grains at
-    rest sleep (``sleeping``) or not (then no sleep code is compiled in)."""
+    rest sleep (``sleeping``) or not (then no sleep code is compiled in). ``stencil_cache``: the
+    refinement stencils reuse the exact distances the scan computed (same bits, fewer evaluations;
+    False compiles the plain narrowphase that evaluates all five, the reference it is tested
+    against)."""
     F = {"float32": wp.float32, "float64": wp.float64}[dtype]
     V2 = wp.types.vector(2, F)
     P2 = wp.vec2d  # absolute positions are always float64 (see the module docstring)
@@ -625,6 +640,7 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool, sleeping: bool 
     FRICTION = frictional
     SINGLE = single_type
     SLEEP = sleeping
+    CACHE = stencil_cache
     ZERO = F(0.0)
     ONE = F(1.0)
     HALF = F(0.5)
@@ -685,8 +701,10 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool, sleeping: bool 
 
     @wp.func
     def pt_init(pf: wp.array3d(dtype=F), pn: wp.array3d(dtype=wp.int32), p: int, s: int, kl: int):
-        for f in range(NPF):
+        for f in range(PF_ST_D):
             pf[p, s, f] = ZERO
+        for m in range(N_STENCIL):
+            pn[p, s, PI_ST_K + m] = -1  # empty stencil cache (the rows persist between steps)
         pf[p, s, PF_BEST] = F(NOT_SEEN)
         pf[p, s, PF_SECOND] = F(NOT_SEEN)
         pn[p, s, PI_CNT] = 0
@@ -882,13 +900,18 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool, sleeping: bool 
         if pf[p, src, PF_BEST] > pf[p, dst, PF_BEST]:
             pf[p, dst, PF_BEST] = pf[p, src, PF_BEST]
             pn[p, dst, PI_BEST] = pn[p, src, PI_BEST]
+            for e in range(N_STENCIL):
+                pn[p, dst, PI_ST_K + e] = pn[p, src, PI_ST_K + e]
+                pf[p, dst, PF_ST_D + e] = pf[p, src, PF_ST_D + e]
+                pf[p, dst, PF_ST_GX + e] = pf[p, src, PF_ST_GX + e]
+                pf[p, dst, PF_ST_GY + e] = pf[p, src, PF_ST_GY + e]
         if pf[p, src, PF_DMAX] > pf[p, dst, PF_DMAX]:
             pf[p, dst, PF_DX] = pf[p, src, PF_DX]
             pf[p, dst, PF_DY] = pf[p, src, PF_DY]
         m = wp.max(pf[p, dst, PF_DMAX], pf[p, src, PF_DMAX])
         pt_rescale(pf, p, dst, m)
         pt_rescale(pf, p, src, m)
-        for f in range(NPF):
+        for f in range(PF_ST_D):
             if f != PF_DMAX and f != PF_EXT and f != PF_DX and f != PF_DY and f != PF_BEST and f != PF_SECOND:
                 pf[p, dst, f] = pf[p, dst, f] + pf[p, src, f]
         pf[p, dst, PF_EXT] = wp.max(pf[p, dst, PF_EXT], pf[p, src, PF_EXT])
@@ -1027,6 +1050,39 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool, sleeping: bool 
         if k >= n:
             return k - n
         return k
+
+    @wp.func
+    def st_put(pf: wp.array3d(dtype=F), pn: wp.array3d(dtype=wp.int32), p: int, s: int, m: int, kl: int,
+               d: F, g: V2):
+        pn[p, s, PI_ST_K + m] = kl
+        pf[p, s, PF_ST_D + m] = d
+        pf[p, s, PF_ST_GX + m] = g[0]
+        pf[p, s, PF_ST_GY + m] = g[1]
+
+    @wp.func
+    def st_near(pf: wp.array3d(dtype=F), pn: wp.array3d(dtype=wp.int32), p: int, s: int, kl: int, d: F,
+                g: V2):
+        """Cache node kl's exact (depth, b-frame gradient) in patch s's stencil if it lies within two
+        nodes of the patch's nearest node (kl may be before it: the scan's last two nodes are offered
+        when the nearest node moves)."""
+        off = kl - pn[p, s, PI_BEST]
+        if off >= -2 and off <= 2 and pf[p, s, PF_BEST] > HALF * F(NOT_SEEN):  # noqa: SIM102
+            st_put(pf, pn, p, s, 2 + off, kl, d, g)
+
+    @wp.func
+    def st_node(geo: Geometry, pf: wp.array3d(dtype=F), pn: wp.array3d(dtype=wp.int32), p: int, s: int,
+                tb: int, node0: int, n_a: int, kb: int, m: int, cr: F, sr: F, o: V2, ca: F, sa: F, cb: F,
+                sb: F, sgn: F):
+        """`node_depth` of stencil node m (kb - 2 + m) of patch s, from the cache where the scan
+        computed it (the same function of the same point: identical bits), else evaluated; the last
+        value says whether it was (one level-set sample)."""
+        kl = wrap(kb - 2 + m, n_a)
+        if wp.static(CACHE) and pn[p, s, PI_ST_K + m] == kl:
+            pk = geo.node_pos[node0 + kl]
+            g = V2(pf[p, s, PF_ST_GX + m], pf[p, s, PF_ST_GY + m])
+            return pf[p, s, PF_ST_D + m], rot(ca, sa, pk), rot(cb, sb, g) * sgn, 0
+        d, r, n = node_depth(geo, tb, node0 + kl, cr, sr, o, ca, sa, cb, sb, sgn)
+        return d, r, n, 1
 
     @wp.func
     def patch_force(
@@ -1218,6 +1274,13 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool, sleeping: bool 
             cur = int(-1)  # noqa: UP018 - a Warp dynamic variable, not a constant
             last_k = int(-1000)  # noqa: UP018 - a Warp dynamic variable, not a constant
             last_in = int(-1000)  # noqa: UP018 - a Warp dynamic variable, not a constant
+            # the scan's last two exactly evaluated nodes (index, depth, b-frame gradient)
+            prev1_k = int(-1000)  # noqa: UP018 - a Warp dynamic variable, not a constant
+            prev2_k = int(-1000)  # noqa: UP018 - a Warp dynamic variable, not a constant
+            prev1_d = F(0.0)
+            prev2_d = F(0.0)
+            prev1_g = V2()
+            prev2_g = V2()
             for ch in range(c0, c0 + geo.t_chunk_count[ta]):
                 qc = rot(cr, sr, geo.chunk_center[ch]) + o
                 lim = rb + geo.chunk_radius[ch]
@@ -1255,15 +1318,39 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool, sleeping: bool 
                     # patch, and the patch counted as one or two contacts as the views' deepest
                     # nodes moved (a jump in the pair's energy that kept a pile ringing).
                     phi, gb = surface_exact(geo, tb, q, phi, gb)
+                    kl = k - node0
+                    if wp.static(CACHE):
+                        # the refinement stencils reuse what the scan computed (most of their nodes)
+                        if cur >= 0:
+                            st_near(pf, pn, p, base + cur, kl, -phi, gb)
+                            if cur >= 1:
+                                st_near(pf, pn, p, base + cur - 1, kl, -phi, gb)
+                        if phi >= band:
+                            prev2_k = prev1_k
+                            prev2_d = prev1_d
+                            prev2_g = prev1_g
+                            prev1_k = kl
+                            prev1_d = -phi
+                            prev1_g = gb
                     if phi >= band:
                         continue
-                    kl = k - node0
                     if patch_starts(pn, p, base + cur, cur, kl, last_k, last_in, phi < ZERO):  # noqa: SIM102
                         if cur < NP - 1:
                             cur += 1
                             pt_init(pf, pn, p, base + cur, kl)
                     last_k = kl
                     pt_seen(pf, pn, p, base + cur, kl, -phi)
+                    if wp.static(CACHE):
+                        if pn[p, base + cur, PI_BEST] == kl:  # the patch's nearest node moved here
+                            st_put(pf, pn, p, base + cur, 2, kl, -phi, gb)
+                            st_near(pf, pn, p, base + cur, prev1_k, prev1_d, prev1_g)
+                            st_near(pf, pn, p, base + cur, prev2_k, prev2_d, prev2_g)
+                        prev2_k = prev1_k
+                        prev2_d = prev1_d
+                        prev2_g = prev1_g
+                        prev1_k = kl
+                        prev1_d = -phi
+                        prev1_g = gb
                     if phi < ZERO:
                         last_in = kl
                         # b's normal, b's frame -> world, as the force on i
@@ -1275,12 +1362,17 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool, sleeping: bool 
                 if pf[p, s, PF_BEST] <= HALF * F(NOT_SEEN):
                     continue  # an empty slot (merged into another patch by pt_close)
                 kb = pn[p, s, PI_BEST]
-                dmm, rmm, nmm = node_depth(geo, tb, node0 + wrap(kb - 2, n_a), cr, sr, o, ca, sa, cb, sb, sgn)
-                dm, rm, nm = node_depth(geo, tb, node0 + wrap(kb - 1, n_a), cr, sr, o, ca, sa, cb, sb, sgn)
-                d0, r0, nb0 = node_depth(geo, tb, node0 + kb, cr, sr, o, ca, sa, cb, sb, sgn)
-                dp, rp, np_ = node_depth(geo, tb, node0 + wrap(kb + 1, n_a), cr, sr, o, ca, sa, cb, sb, sgn)
-                dpp, rpp, npp = node_depth(geo, tb, node0 + wrap(kb + 2, n_a), cr, sr, o, ca, sa, cb, sb, sgn)
-                samples += 5
+                dmm, rmm, nmm, e0 = st_node(geo, pf, pn, p, s, tb, node0, n_a, kb, 0,
+                    cr, sr, o, ca, sa, cb, sb, sgn)
+                dm, rm, nm, e1 = st_node(geo, pf, pn, p, s, tb, node0, n_a, kb, 1,
+                    cr, sr, o, ca, sa, cb, sb, sgn)
+                d0, r0, nb0, e2 = st_node(geo, pf, pn, p, s, tb, node0, n_a, kb, 2,
+                    cr, sr, o, ca, sa, cb, sb, sgn)
+                dp, rp, np_, e3 = st_node(geo, pf, pn, p, s, tb, node0, n_a, kb, 3,
+                    cr, sr, o, ca, sa, cb, sb, sgn)
+                dpp, rpp, npp, e4 = st_node(geo, pf, pn, p, s, tb, node0, n_a, kb, 4,
+                    cr, sr, o, ca, sa, cb, sb, sgn)
+                samples += e0 + e1 + e2 + e3 + e4
                 pt_refine(pf, pn, p, s, geo.node_w[node0 + kb], geo.t_h_node[ta], d0, dmm - d0, dm - d0,
                           dp - d0, dpp - d0, rmm, rm, r0, rp, rpp, nmm, nm, nb0, np_, npp)
             if dirn == 0:

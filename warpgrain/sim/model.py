@@ -35,10 +35,12 @@ LS_ERR_SAFETY = 1.5
 """Factor on the sampled bound of the bilinear level-set error used to screen nodes (the bound is
 a maximum over a sub-grid, so the true maximum can be a little larger)."""
 
-SPECIALISATIONS = ("frictionless", "single_type", "no_sleep")
+SPECIALISATIONS = ("frictionless", "single_type", "no_sleep", "stencil_cache")
 """Kernel specialisations a scene gets where it allows them: "frictionless" (mu = 0: no tangential
 history), "single_type" (one shape: one level set, no per-grain type lookups), "no_sleep"
-(`Material.sleep_speed` = 0: no sleep code compiled in)."""
+(`Material.sleep_speed` = 0: no sleep code compiled in), "stencil_cache" (every scene: a contact
+patch's refinement stencil reuses the exact distances its node scan computed, instead of
+evaluating all five nodes again)."""
 
 
 def init_warp() -> None:
@@ -208,7 +210,8 @@ class Model:
         self.frictional: bool = self.params.mu > 0.0 or "frictionless" not in spec
         # grains at rest sleep only where the material asks for it (sleep_speed > 0)
         self.sleeping: bool = getattr(self.params, "sleep_speed", 0.0) > 0.0 or "no_sleep" not in spec
-        self.k = kn.get_kernels(dtype, self.frictional, self.single_type, self.sleeping)
+        self.stencil_cache: bool = "stencil_cache" in spec
+        self.k = kn.get_kernels(dtype, self.frictional, self.single_type, self.sleeping, self.stencil_cache)
         self.np_float = np.float32 if dtype == "float32" else np.float64
         self._build_types()
         self._build_grains()
