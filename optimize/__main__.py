@@ -316,17 +316,21 @@ def _report(result: dict[str, Any], out: str) -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Entry point: user errors end as one line on stderr and exit code 2, never a traceback."""
+    """Entry point: user errors end as one line on stderr and exit code 2, never a traceback;
+    Ctrl-C and SIGTERM stop the workers and remove temporary files before exiting (130, 143)."""
+    from warpgrain.signals import exit_code, stop_on_sigterm
+
+    stop_on_sigterm()
     try:
         run(argv)
     except UserError as err:
         print(f"error: {err}", file=sys.stderr)
         sys.exit(2)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as stop:
         print(
             "interrupted; finished evaluations are stored, rerun the same command to resume", file=sys.stderr
         )
-        sys.exit(130)
+        sys.exit(exit_code(stop))
 
 
 if __name__ == "__main__":

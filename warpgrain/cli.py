@@ -58,8 +58,21 @@ def _hide_flag_type(param: object) -> None:
         param.metavar = ""
 
 
+class _StopSignalError(Exception):
+    """A command stopped by Ctrl-C or SIGTERM (``interrupt``), carried past Typer: with
+    ``standalone_mode=False`` Typer turns a `KeyboardInterrupt` into a returned 130, silently."""
+
+    def __init__(self, interrupt: KeyboardInterrupt) -> None:
+        super().__init__("interrupted")
+        self.interrupt = interrupt
+
+
 class _Command(_PlainHelp, typer.core.TyperCommand):
-    pass
+    def invoke(self, ctx):  # noqa: ANN001, ANN201 (click's signature)
+        try:
+            return super().invoke(ctx)
+        except KeyboardInterrupt as stop:  # the command's own cleanup has run by now
+            raise _StopSignalError(stop) from stop
 
 
 class _Group(_PlainHelp, typer.core.TyperGroup):
@@ -936,7 +949,11 @@ def plot_rca(
 
 
 def main() -> None:
-    """Entry point: run the app, turning user errors into one clear line on stderr."""
+    """Entry point: run the app, turning user errors into one clear line on stderr; Ctrl-C and
+    SIGTERM stop worker pools and remove temporary files before exiting (130, 143)."""
+    from warpgrain.signals import exit_code, stop_on_sigterm
+
+    stop_on_sigterm()
     try:
         app(standalone_mode=False)
     except UserError as err:
@@ -947,9 +964,9 @@ def main() -> None:
     except typer.Abort:
         typer.echo("aborted", err=True)
         sys.exit(130)
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, _StopSignalError) as stop:
         typer.echo("interrupted; finished results are kept, rerun the same command to resume", err=True)
-        sys.exit(130)
+        sys.exit(exit_code(stop.interrupt if isinstance(stop, _StopSignalError) else stop))
     except Exception as err:
         # Usage errors (unknown option, bad type) are click exceptions; typer vendors click, so
         # recognise them by their interface rather than by an import.
