@@ -428,7 +428,11 @@ def run_repeats(
         from concurrent.futures import ProcessPoolExecutor
 
         # spawn, not fork: Warp's runtime does not survive a fork of an initialised process.
-        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+        from warpgrain.warp_runtime import init_warp
+
+        # Each worker starts Warp before its pour, without the CUDA-driver notice on a CPU run.
+        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
+                                 initializer=init_warp, initargs=(device,)) as pool:
             runs = list(_progress(pool.map(_one_repeat, jobs), progress, total=repeats))
     out: dict[str, Any] = {key: _nanmean([r[key] for r in runs]) for key in SUMMARY_KEYS}
     out.update(summarize_repeats(runs))

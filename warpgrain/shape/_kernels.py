@@ -38,26 +38,15 @@ _ready = False
 
 
 def _init() -> None:
-    """Initialise Warp once. Its native library prints a CUDA-driver notice straight to file
-    descriptor 2 on machines without a GPU; that notice would land in the stderr of every
-    `warpgrain describe`, so fd 2 points at /dev/null while Warp initialises (Python errors raised
-    by wp.init still propagate and print after it is restored)."""
+    """Initialise Warp once, without the native CUDA-driver notice a machine without a GPU prints
+    (it would land in the stderr of every `warpgrain describe`); anything else Warp prints while
+    starting, and every Python error, still reaches the user (`warpgrain.warp_runtime`)."""
     global _ready
     if _ready:
         return
-    import os
-    import sys
+    from warpgrain.warp_runtime import init_warp
 
-    sys.stderr.flush()
-    saved = os.dup(2)
-    try:
-        devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(devnull, 2)
-        os.close(devnull)
-        wp.init()
-    finally:
-        os.dup2(saved, 2)
-        os.close(saved)
+    init_warp("cpu")  # these kernels always run on the CPU (_DEVICE)
     _ready = True
 
 

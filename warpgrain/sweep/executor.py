@@ -38,6 +38,7 @@ import functools
 import logging
 import multiprocessing
 import os
+import sys
 import threading
 import time
 from abc import ABC, abstractmethod
@@ -160,11 +161,17 @@ def _watch_parent(parent_pid: int) -> None:
         time.sleep(1.0)
 
 
-def _init_worker(parent_pid: int) -> None:
+def _init_worker(parent_pid: int, start_warp: bool = False) -> None:
     # One task per core: keep numerical libraries from each starting a thread per core.
     for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
         os.environ.setdefault(var, "1")
     threading.Thread(target=_watch_parent, args=(parent_pid,), daemon=True, name="watch-parent").start()
+    if start_warp:
+        # Started here, before any task, so the native CUDA-driver notice of a machine without a GPU
+        # is dropped once per worker instead of printed by each (`warpgrain.warp_runtime`).
+        from warpgrain.warp_runtime import init_warp
+
+        init_warp("cpu")
 
 
 class LocalExecutor(Executor):
@@ -200,8 +207,12 @@ class LocalExecutor(Executor):
 
     def _get_pool(self) -> ProcessPoolExecutor:
         if self._pool is None:
+            # A driver that uses Warp sends tasks that will; one that never imported it (analytic
+            # stand-ins, tests) does not make its workers pay Warp's start-up.
+            start_warp = "warp" in sys.modules
             self._pool = ProcessPoolExecutor(
-                max_workers=self._n, mp_context=self._ctx, initializer=_init_worker, initargs=(os.getpid(),)
+                max_workers=self._n, mp_context=self._ctx, initializer=_init_worker,
+                initargs=(os.getpid(), start_warp),
             )
         return self._pool
 
