@@ -1,11 +1,22 @@
 """A rerun recording (.rrd) of a search or grid run, on the timeline ``evaluation`` (0, 1, ...).
 
+One 2D space, ``/search``, holds everything drawn over S, in the pixel frame of the surrogate image
+(``image_res`` pixels a side over ``bounds``): x = z3 growing to the right, y = pixel row, row 0 at
+z4's upper bound, so z4 grows upwards on screen. Rerun's 2D views put y down and cannot flip an
+axis, so the points go to the image's pixels (`SearchRecorder.to_pixels`) rather than the image to
+the points; the image and every point then land at the same place by construction.
+
 Entities:
-- ``search/points`` every valid point so far in S coordinates (z3, z4), coloured by objective value;
-  ``search/invalid`` points whose decode failed (red); ``search/latest``; ``search/best`` (gold).
+- ``search/surrogate/mean``: the GP posterior mean over the bounds as a colour image (viridis,
+  yellow = largest); ``search/surrogate/range`` (text) gives the colour scale.
+- ``search/points`` every valid point so far, coloured by objective value; ``search/invalid``
+  points whose decode failed (red); ``search/latest`` (magenta ring, visible on light and dark
+  backgrounds); ``search/best`` (gold).
+- ``search/axes``: the bounds' frame with ticks and labels (``z3 ->``, ``z4 ^``, values), since a
+  pixel-frame view has no axes of its own in S's units.
 - ``objective/value`` and ``objective/best`` scalars: each evaluation's value and the best so far.
-- ``surrogate/mean``: the GP posterior mean over the bounds as a colour image (z4 up), with
-  ``surrogate/points`` drawn over it in pixel coordinates; ``surrogate/range`` gives the colour scale.
+- ``description`` (text). A default blueprint frames the search view on the bounds beside the
+  objective plot, on the ``evaluation`` timeline.
 """
 
 from __future__ import annotations
@@ -18,6 +29,15 @@ import numpy as np
 
 APPLICATION_ID = "warpgrain_optimize"
 
+DEFAULT_IMAGE_RES = 48
+"""Pixels per side of the surrogate image, and so of the pixel frame points are drawn in."""
+
+LATEST_COLOUR = (200, 0, 160)
+"""Magenta: stands out on viridis, on the light and on the dark background (white did not)."""
+BEST_COLOUR = (255, 190, 0)
+INVALID_COLOUR = (220, 40, 40)
+AXES_COLOUR = (110, 110, 110)
+
 
 def _colormap(values: np.ndarray, lo: float, hi: float) -> np.ndarray:
     """Viridis colours (N, 3) uint8 for ``values`` (N,) scaled from [lo, hi]."""
@@ -28,11 +48,25 @@ def _colormap(values: np.ndarray, lo: float, hi: float) -> np.ndarray:
     return (rgba[..., :3] * 255).astype(np.uint8)
 
 
+def axis_ticks(lo: float, hi: float) -> np.ndarray:
+    """Tick values over [lo, hi]: whole numbers at a step that gives 3 to 9 ticks (S spans <= 8)."""
+    span = float(hi - lo)
+    step = next((s for s in (0.25, 0.5, 1.0, 2.0, 4.0) if span / s <= 8.0), 8.0)
+    first = np.ceil(lo / step - 1e-9) * step
+    return np.arange(first, hi + 1e-9 * step, step)
+
+
 class SearchRecorder:
-    """Writes the recording of one run to ``path``. ``bounds`` (2, 2) are the axes of S shown."""
+    """Writes the recording of one run to ``path``. ``bounds`` (2, 2) are the axes of S shown;
+    ``image_res`` the pixels per side of the surrogate image (the frame every point is drawn in)."""
 
     def __init__(
-        self, path: str, bounds: np.ndarray, objective: str, recording_id: str | None = None
+        self,
+        path: str,
+        bounds: np.ndarray,
+        objective: str,
+        recording_id: str | None = None,
+        image_res: int = DEFAULT_IMAGE_RES,
     ) -> None:
         import rerun as rr
 
@@ -40,6 +74,7 @@ class SearchRecorder:
         self.path = path
         self.bounds = np.asarray(bounds, dtype=np.float64)
         self.objective = objective
+        self.image_res = int(image_res)
         os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
         # Write to a temporary file and move it into place on close: a killed run never leaves a
         # half-written recording under the final name.
@@ -53,22 +88,74 @@ class SearchRecorder:
         self.valid_z: list[list[float]] = []
         self.valid_v: list[float] = []
         self.invalid_z: list[list[float]] = []
-        b = self.bounds
-        corners = [
-            [b[0, 0], b[1, 0]],
-            [b[0, 1], b[1, 0]],
-            [b[0, 1], b[1, 1]],
-            [b[0, 0], b[1, 1]],
-            [b[0, 0], b[1, 0]],
-        ]
-        self.rec.log("search/bounds", rr.LineStrips2D([corners], colors=[[128, 128, 128]]), static=True)
+        self._log_axes()
         self.rec.log(
             "description",
             rr.TextDocument(
-                f"Search over S = (0, -4, z3, z4, 0, ...): objective {objective}. Points are (z3, z4); "
-                "surrogate/mean is the GP posterior mean (z3 to the right, z4 up).",
+                f"Search over S = (0, -4, z3, z4, 0, ...): objective {objective}. The search view "
+                "draws z3 to the right and z4 up, over the GP posterior mean (yellow = largest); "
+                "hover a point for its value.",
             ),
             static=True,
+        )
+        self._send_blueprint()
+
+    def _log_axes(self) -> None:
+        """The bounds' frame, tick marks and their values, and the axis names (static)."""
+        rr = self.rr
+        b = self.bounds
+        corner_z = ([b[0, 0], b[1, 0]], [b[0, 1], b[1, 0]], [b[0, 1], b[1, 1]], [b[0, 0], b[1, 1]])
+        corners = [self.to_pixels(z) for z in (*corner_z, corner_z[0])]
+        tick = 0.02 * self.image_res
+        strips, anchors, labels = [corners], [], []
+        for v in axis_ticks(b[0, 0], b[0, 1]):  # along the bottom edge (z4 = lower bound)
+            x, y = self.to_pixels([v, b[1, 0]])
+            strips.append([[x, y], [x, y + tick]])
+            anchors.append([x, y + 3.0 * tick])
+            labels.append(f"{v:g}")
+        for v in axis_ticks(b[1, 0], b[1, 1]):  # along the left edge (z3 = lower bound)
+            x, y = self.to_pixels([b[0, 0], v])
+            strips.append([[x - tick, y], [x, y]])
+            anchors.append([x - 3.0 * tick, y])
+            labels.append(f"{v:g}")
+        x_mid, y_lo = self.to_pixels([0.5 * (b[0, 0] + b[0, 1]), b[1, 0]])
+        x_lo, y_mid = self.to_pixels([b[0, 0], 0.5 * (b[1, 0] + b[1, 1])])
+        anchors += [[x_mid, y_lo + 7.0 * tick], [x_lo - 7.0 * tick, y_mid]]
+        labels += ["z3 \u2192", "z4 \u2191"]
+        self.rec.log(
+            "search/axes",
+            rr.LineStrips2D(strips, colors=[AXES_COLOUR], radii=0.1, draw_order=5.0),
+            rr.Points2D(anchors, labels=labels, radii=0.01, colors=[AXES_COLOUR], draw_order=5.0),
+            static=True,
+        )
+
+    def visual_bounds(self) -> tuple[list[float], list[float]]:
+        """x and y ranges (pixels) the search view opens on: the image and the axes' labels."""
+        pad = 0.2 * self.image_res
+        return [-pad, self.image_res + 0.5 * pad], [-0.5 * pad, self.image_res + pad]
+
+    def _send_blueprint(self) -> None:
+        import rerun.blueprint as rrb
+
+        x_range, y_range = self.visual_bounds()
+        search = rrb.Spatial2DView(
+            origin="/search",
+            name=f"search over S (z3 right, z4 up): {self.objective}",
+            visual_bounds=rrb.VisualBounds2D(x_range=x_range, y_range=y_range),
+        )
+        side = rrb.Vertical(
+            rrb.TimeSeriesView(origin="/objective", name=f"{self.objective} per evaluation"),
+            rrb.TextDocumentView(origin="/description", name="about"),
+            row_shares=[3, 1],
+        )
+        self.rec.send_blueprint(
+            rrb.Blueprint(
+                rrb.Horizontal(search, side, column_shares=[3, 2]),
+                rrb.TimePanel(timeline="evaluation"),
+                collapse_panels=True,
+            ),
+            make_active=True,
+            make_default=True,
         )
 
     def log_evaluation(self, i: int, entry: dict[str, Any], best: dict[str, Any] | None) -> None:
@@ -82,48 +169,75 @@ class SearchRecorder:
             self.rec.log("objective/value", rr.Scalars([float(entry["value"])]))
         else:
             self.invalid_z.append(z)
+        dot = 0.025 * self.image_res
         if self.valid_z:
             v = np.array(self.valid_v)
             self.rec.log(
                 "search/points",
-                rr.Points2D(self.valid_z, colors=_colormap(v, float(v.min()), float(v.max())), radii=0.06),
+                rr.Points2D(
+                    [self.to_pixels(p) for p in self.valid_z],
+                    colors=_colormap(v, float(v.min()), float(v.max())),
+                    radii=dot,
+                    draw_order=20.0,
+                ),
             )
         if self.invalid_z:
-            self.rec.log("search/invalid", rr.Points2D(self.invalid_z, colors=[[220, 40, 40]], radii=0.06))
+            self.rec.log(
+                "search/invalid",
+                rr.Points2D(
+                    [self.to_pixels(p) for p in self.invalid_z],
+                    colors=[INVALID_COLOUR],
+                    radii=dot,
+                    draw_order=20.0,
+                ),
+            )
         self.rec.log(
-            "search/latest", rr.Points2D([z], radii=0.12, colors=[[255, 255, 255]], labels=[f"#{i}"])
+            "search/latest",
+            rr.Points2D(
+                [self.to_pixels(z)],
+                radii=2.0 * dot,
+                colors=[LATEST_COLOUR],
+                labels=[f"#{i}"],
+                draw_order=15.0,
+            ),
         )
         if best is not None:
             self.rec.log("objective/best", rr.Scalars([float(best["value"])]))
             self.rec.log(
                 "search/best",
                 rr.Points2D(
-                    [best["z"]], radii=0.15, colors=[[255, 200, 0]], labels=[f"best {best['value']:.4g}"]
+                    [self.to_pixels(best["z"])],
+                    radii=2.5 * dot,
+                    colors=[BEST_COLOUR],
+                    labels=[f"best {best['value']:.4g}"],
+                    draw_order=10.0,
                 ),
             )
 
     def log_surrogate(self, i: int, mean: np.ndarray) -> None:
-        """Log the surrogate mean (res, res) float64 on the grid of `surrogate_grid` at step ``i``."""
+        """Log the surrogate mean (res, res) float64 on the grid of `surrogate_grid` at step ``i``
+        (row j is z4_j, column k is z3_k; res must be ``image_res``)."""
         rr = self.rr
+        mean = np.asarray(mean, dtype=np.float64)
+        if mean.shape != (self.image_res, self.image_res):
+            raise ValueError(f"surrogate image must be {self.image_res} x {self.image_res}, got {mean.shape}")
         self.rec.set_time("evaluation", sequence=i)
-        res = mean.shape[0]
+        res = self.image_res
         lo, hi = float(np.min(mean)), float(np.max(mean))
         # Row 0 of an image is its top: flip so z4 grows upwards.
         img = _colormap(mean[::-1].ravel(), lo, hi).reshape(res, res, 3)
-        self.rec.log("surrogate/mean", rr.Image(img))
+        self.rec.log("search/surrogate/mean", rr.Image(img, draw_order=0.0))
         self.rec.log(
-            "surrogate/range", rr.TextDocument(f"colour scale: {lo:.5g} (dark) to {hi:.5g} (yellow)")
+            "search/surrogate/range", rr.TextDocument(f"colour scale: {lo:.5g} (dark) to {hi:.5g} (yellow)")
         )
-        pts = [self.to_pixels(z, res) for z in self.valid_z + self.invalid_z]
-        if pts:
-            colors = [[255, 255, 255]] * len(self.valid_z) + [[220, 40, 40]] * len(self.invalid_z)
-            self.rec.log("surrogate/points", rr.Points2D(pts, colors=colors, radii=0.8))
 
-    def to_pixels(self, z: list[float], res: int) -> list[float]:
-        """Pixel coordinates (x right, y down) of z in a res x res image of the bounds."""
+    def to_pixels(self, z: Any, res: int | None = None) -> list[float]:
+        """Position (x right, y down) in the search view of the point z = (z3, z4): the centre of
+        the image pixel whose grid node (`surrogate_grid`) is z, in a res x res image of the bounds."""
+        res = self.image_res if res is None else int(res)
         b = self.bounds
-        x = (z[0] - b[0, 0]) / (b[0, 1] - b[0, 0]) * (res - 1) + 0.5
-        y = (b[1, 1] - z[1]) / (b[1, 1] - b[1, 0]) * (res - 1) + 0.5
+        x = (float(z[0]) - b[0, 0]) / (b[0, 1] - b[0, 0]) * (res - 1) + 0.5
+        y = (b[1, 1] - float(z[1])) / (b[1, 1] - b[1, 0]) * (res - 1) + 0.5
         return [float(x), float(y)]
 
     def abort(self) -> None:

@@ -185,7 +185,8 @@ def run_search(
     if record:
         rid = config_hash({"search": cfg.state_config(runner.config), "budget": cfg.budget})
         recorder = SearchRecorder(
-            os.path.join(out_dir, RECORDING_FILE), bounds, cfg.objective, recording_id=rid
+            os.path.join(out_dir, RECORDING_FILE), bounds, cfg.objective, recording_id=rid,
+            image_res=cfg.image_res,
         )
     bar = _progress_bar(cfg.budget, progress, "search")
 

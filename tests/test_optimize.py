@@ -227,7 +227,7 @@ def test_result_json_and_the_search_recording(tmp_path):
     ents = rec["entities"]
     assert ents["/objective/value"]["rows"] == 7 and ents["/search/points"]["rows"] == 7
     # One surrogate image per GP step (evaluations 5 and 6) plus the final one.
-    assert ents["/surrogate/mean"]["rows"] == 3
+    assert ents["/search/surrogate/mean"]["rows"] == 3
     assert "evaluation" in rec["timelines"]
 
 

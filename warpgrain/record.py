@@ -353,3 +353,73 @@ def read_metric(path: str | os.PathLike, name: str) -> tuple[np.ndarray, np.ndar
     t, v = np.concatenate(ts), np.concatenate(vs)
     order = np.argsort(t, kind="stable")
     return t[order], v[order]
+
+
+def read_component(
+    path: str | os.PathLike, entity: str, component: str, timeline: str | None = None
+) -> list[tuple[int | None, Any]]:
+    """Every logged value of one component of one entity, read back with rerun's reader.
+
+    ``component`` as rerun names its columns (``"Points2D:positions"``); ``timeline``: the time
+    line whose value (int: a sequence number, or nanoseconds for a duration) goes with each row;
+    static rows come first with time None. Returns [(time, value as a Python object)], in time order.
+    """
+    import rerun as rr
+
+    entity = "/" + entity.lstrip("/")
+    static: list[tuple[int | None, Any]] = []
+    rows: list[tuple[int | None, Any]] = []
+    for chunk in rr.chunk.RrdReader(str(path)).store().stream():
+        if str(chunk.entity_path) != entity:
+            continue
+        batch = chunk.to_record_batch()
+        names = batch.schema.names
+        if component not in names:
+            continue
+        values = batch.column(names.index(component)).to_pylist()
+        if chunk.is_static:
+            static += [(None, v) for v in values]
+            continue
+        if timeline is None or timeline not in names:
+            times: list[int | None] = [None] * len(values)
+        else:
+            times = batch.column(names.index(timeline)).cast("int64").to_pylist()
+        rows += [(t, v) for t, v in zip(times, values, strict=True) if v is not None]
+    rows.sort(key=lambda r: -1 if r[0] is None else r[0])
+    return static + rows
+
+
+def read_blueprint(path: str | os.PathLike) -> dict[str, Any]:
+    """The default blueprint stored in an .rrd, read back: ``{"views": [{"class", "name", "origin",
+    "properties": {component: value}}], "time_panel": {component: value}}``, where ``class`` is
+    rerun's view class ("3D", "2D", "TimeSeries", "TextDocument", ...) and ``properties`` holds the
+    view's settings by column name (e.g. ``"EyeControls3D:position"``, ``"VisualBounds2D:range"``)."""
+    import rerun as rr
+
+    reader = rr.chunk.RrdReader(str(path))
+    by_entity: dict[str, dict[str, Any]] = {}
+    for store in reader.blueprints():
+        for chunk in reader.store(store=store).stream():
+            batch = chunk.to_record_batch()
+            entry = by_entity.setdefault(str(chunk.entity_path), {})
+            for k, name in enumerate(batch.schema.names):
+                values = [v for v in batch.column(k).to_pylist() if v is not None] if ":" in name else []
+                if values:  # the last value written wins; a one-element list is unwrapped
+                    last = values[-1]
+                    entry[name] = last[0] if isinstance(last, list) and len(last) == 1 else last
+    views = []
+    for ent, comps in by_entity.items():
+        if ent.startswith("/view/") and ent.count("/") == 2:
+            props = {}
+            for sub, sub_comps in by_entity.items():
+                if sub.startswith(ent + "/"):
+                    props.update(sub_comps)
+            views.append(
+                {
+                    "class": comps.get("ViewBlueprint:class_identifier"),
+                    "name": comps.get("ViewBlueprint:display_name"),
+                    "origin": comps.get("ViewBlueprint:space_origin"),
+                    "properties": props,
+                }
+            )
+    return {"views": views, "time_panel": by_entity.get("/time_panel", {})}
