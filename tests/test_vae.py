@@ -309,3 +309,50 @@ def test_cli_vae_train_and_errors(tmp_path):
     assert res.exit_code != 0 and "VAE weights not found" in str(res.exception)
     res = runner.invoke(app, ["vae", "decode", "--weights", str(tmp_path / "exported.pt")])
     assert res.exit_code != 0 and "--z3" in str(res.exception)
+
+
+def test_pca_sign_rule_gives_one_orientation_whatever_the_row_order():
+    """Two fits of the same codes in different orders (and of the codes with every latent axis
+    flipped, which flips each principal direction) give the same signed basis: the rule makes
+    each direction's largest-magnitude entry positive, so a retrained model cannot flip S."""
+    rng = np.random.default_rng(7)
+    mix = rng.normal(size=(20, 20)) * np.linspace(3.0, 0.05, 20)[:, None]
+    z = rng.normal(size=(1500, 20)) @ mix
+    a = fit_pca(z)
+    b = fit_pca(z[rng.permutation(len(z))])
+    assert np.allclose(a.components, b.components, atol=1e-8)
+    largest = a.components[np.arange(20), np.argmax(np.abs(a.components), axis=1)]
+    assert np.all(largest > 0)
+    # the codes reflected through their mean: sklearn's SVD may return either sign, the rule not
+    c = fit_pca(2 * z.mean(axis=0) - z)
+    assert np.allclose(c.components, a.components, atol=1e-8)
+    assert np.allclose(c.to_latent(2 * z.mean(axis=0) - z[:5]), -a.to_latent(z[:5]), atol=1e-8)
+
+
+def test_cli_vae_grid_writes_the_contract_and_describes_each_decode(tiny_vae, tmp_path):
+    from warpgrain.cli import app
+    from warpgrain.shape.descriptors import describe
+    from warpgrain.vae.latent import load_vae
+
+    out = tmp_path / "grid"
+    res = CliRunner().invoke(app, ["vae", "grid", "--weights", str(tiny_vae), "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    doc = json.loads((out / "grid.json").read_text())
+    points = doc["points"]
+    assert len(points) == 121 and (out / "latent_grid.png").stat().st_size > 10_000
+    assert np.allclose([p["z"] for p in points], s_grid_points(), atol=0)
+    vae = load_vae(tiny_vae)
+    for k in (0, 60, 120):  # corners and centre, decoded and described independently
+        p = points[k]
+        dec = vae.decode_many(np.array([p["z"]]))[0]
+        assert p["valid"] is dec.valid and p["reason"] == dec.reason
+        if dec.valid:
+            d = describe(dec.grain)
+            assert all(abs(p[key] - d[key]) < 1e-12 for key in ("R", "C", "A", "area"))
+        else:
+            assert p["R"] is None and p["C"] is None
+    valid = [p for p in points if p["valid"]]
+    assert doc["ranges"]["n_valid"] == len(valid)
+    if valid:
+        cs = [p["C"] for p in valid]
+        assert doc["ranges"]["C"]["range"] == pytest.approx(max(cs) - min(cs), abs=1e-15)

@@ -655,6 +655,40 @@ def vae_eval(
                 "s_grid_reasons": sorted({d.reason for d in grid if not d.valid})})
 
 
+@vae_app.command("grid")
+def vae_grid(
+    out: Path = typer.Option(..., "--out", help="Folder for grid.json and latent_grid.png (created)."),
+    weights: Path = _vae_weights_option(),
+) -> None:
+    """Decode the 121 points of the paper's plane S and describe each grain: DIR/grid.json (z, valid,
+    reason, R, C, A, area per point, and the plane's R, C, A ranges) and DIR/latent_grid.png (grains
+    coloured by C, each labelled with its A). Run time on this box: about 10 CPU-s (45 s wall
+    beside two background pours, 2026-12-18)."""
+    import json
+
+    from warpgrain.paths import write_text_atomic
+    from warpgrain.plots import plot_latent_grid
+    from warpgrain.vae.latent import describe_s_grid, s_grid_ranges
+
+    check_output_dir(out)
+    vae = _load_vae(weights)
+    points, decoded = describe_s_grid(vae)
+    ranges = s_grid_ranges(points)
+    out.mkdir(parents=True, exist_ok=True)
+    doc = {"weights": str(weights) if weights else "data/vae/vae.pt (shipped)",
+           "plane": "S = (0, -4, z3, z4, 0, ..., 0), z3, z4 in [-4, 4], step 0.8",
+           "ranges": ranges, "points": points}
+    write_text_atomic(out / "grid.json", json.dumps(doc, indent=1) + "\n")
+    figure = plot_latent_grid(
+        [(p["z3"], p["z4"]) for p in points], [d.grain.vertices if d.valid else None for d in decoded],
+        [d.reason for d in decoded], out / "latent_grid.png", images=[d.image for d in decoded],
+        colour_by=[p["C"] for p in points], colour_label="convexity C of the decoded grain",
+        labels=[f"A {p['A']:.2f}" if p["valid"] else None for p in points],
+        title=f"S = (0, -4, z3, z4, 0, ..., 0): {ranges['n_valid']}/{ranges['n_points']} valid; "
+              f"fill: C, label: A")
+    print_json({"grid": str(out / "grid.json"), "figure": str(figure), **ranges})
+
+
 @vae_app.command("decode")
 def vae_decode(
     z3: float = typer.Option(None, "--z3", help="Point (0, -4, z3, z4, 0, ...) of the paper's plane S."),

@@ -103,6 +103,9 @@ def plot_latent_grid(
     out: str | Path,
     images: Any = None,
     title: str | None = None,
+    colour_by: Sequence[float | None] | None = None,
+    colour_label: str = "",
+    labels: Sequence[str | None] | None = None,
 ) -> Path:
     """The paper's Fig. 1c: the grain decoded at each grid point of the latent plane S.
 
@@ -111,10 +114,15 @@ def plot_latent_grid(
     or the reason code of the broken decode ("pieces", "hole", ...). ``images`` (N, 64, 64),
     optional: the decoder's images; a broken point then shows the outline of what it decoded to
     (threshold 0.5) in red. All grains are drawn at one scale (the largest spans 90% of a grid
-    step), so sizes compare. Broken points get a red x and their reason. Returns the PNG path.
+    step), so sizes compare. Broken points get a red x and their reason. ``colour_by`` (per point,
+    None for broken ones) fills each valid grain by that value on one colour bar named
+    ``colour_label`` (e.g. its convexity C); ``labels`` puts a short text under each grain (e.g.
+    its aspect ratio). Returns the PNG path.
     """
     import matplotlib.pyplot as plt
     import numpy as np
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import Normalize
     from matplotlib.patches import Polygon
 
     grid = np.asarray(grid, dtype=np.float64)
@@ -127,13 +135,23 @@ def plot_latent_grid(
     valid = [np.asarray(o, dtype=np.float64) for o in outlines if o is not None]
     extent = max((float(np.max(np.abs(v))) for v in valid), default=1.0)
     s = 0.45 * step / extent
-    fig, ax = plt.subplots(figsize=(9, 9))
+    fig, ax = plt.subplots(figsize=(10 if colour_by is not None else 9, 9))
+    cmap = norm = None
+    if colour_by is not None:
+        known = [float(c) for c in colour_by if c is not None]
+        cmap = plt.get_cmap("viridis")
+        norm = Normalize(min(known, default=0.0), max(known, default=1.0))
     n_bad = 0
     for k in range(n):
         x0, y0 = grid[k]
         if outlines[k] is not None:
             v = np.asarray(outlines[k], dtype=np.float64)
-            ax.add_patch(Polygon(v * s + (x0, y0), closed=True, fc="0.2", ec="none"))
+            fc: Any = "0.2"
+            if cmap is not None and colour_by is not None and colour_by[k] is not None:
+                fc = cmap(norm(float(colour_by[k])))
+            ax.add_patch(Polygon(v * s + (x0, y0), closed=True, fc=fc, ec="0.1", lw=0.3))
+            if labels is not None and labels[k]:
+                ax.text(x0, y0 - 0.47 * step, labels[k], fontsize=5, ha="center", va="bottom", color="0.15")
             continue
         n_bad += 1
         if images is not None:
@@ -158,6 +176,8 @@ def plot_latent_grid(
     ax.set_xlabel(r"$z_{L,3}$")
     ax.set_ylabel(r"$z_{L,4}$")
     ax.set_title(title or f"decoded grains on S = (0, -4, z3, z4, 0, ..., 0): {n - n_bad}/{n} valid")
+    if cmap is not None:
+        fig.colorbar(ScalarMappable(norm=norm, cmap=cmap), ax=ax, shrink=0.8, label=colour_label)
     fig.tight_layout()
     return save_figure(fig, out, dpi=130)
 

@@ -37,6 +37,7 @@ from warpgrain.paths import atomic_path
 from warpgrain.shape.grain import Grain, ShapeError
 from warpgrain.shape.raster import IMAGE_SIZE, VAE_M_PER_PX, grains_to_images, image_to_grain
 from warpgrain.vae.model import ShapeVAEModel, VAEConfig
+from warpgrain.vae.subspace import S_BOUND, S_STEP
 from warpgrain.vae.subspace import s_grid as s_grid  # re-exported, as the two below
 from warpgrain.vae.subspace import s_grid_points as s_grid_points
 from warpgrain.vae.subspace import subspace_point as subspace_point
@@ -291,3 +292,40 @@ def load_vae(path: str | os.PathLike | None = None) -> ShapeVAE:
     if key not in _LOADED:
         _LOADED[key] = load_pretrained(resolved)
     return _LOADED[key]
+
+
+# =============================================================================== the plane S described
+def describe_s_grid(
+    vae: ShapeVAE, step: float = S_STEP, bound: float = S_BOUND
+) -> tuple[list[dict[str, Any]], list[Decoded]]:
+    """Decode every grid point of S and describe what it decodes to. Returns one JSON-ready dict
+    per point in `s_grid` order, with ``z`` (latent_dim floats), ``z3``, ``z4``, ``valid``,
+    ``reason`` (None or the broken decode's reason code) and, for a valid grain, ``R``, ``C``, ``A``
+    and ``area`` (m^2, at the decoder's 0.045 m per pixel) from
+    `warpgrain.shape.descriptors.describe` (None for a broken one): the contract of
+    ``warpgrain vae grid`` (grid.json); and the decodes themselves (same order)."""
+    from warpgrain.shape.descriptors import describe
+
+    grid = s_grid(step, bound)
+    decoded = vae.decode_many(s_grid_points(step, bound, vae.latent_dim))
+    points = []
+    for (z3, z4), d in zip(grid, decoded, strict=True):
+        row: dict[str, Any] = {"z": [float(v) for v in d.z_latent], "z3": float(z3), "z4": float(z4),
+                               "valid": bool(d.valid), "reason": d.reason,
+                               "R": None, "C": None, "A": None, "area": None}
+        if d.grain is not None:
+            desc = describe(d.grain)
+            row.update({k: float(desc[k]) for k in ("R", "C", "A", "area")})
+        points.append(row)
+    return points, decoded
+
+
+def s_grid_ranges(points: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Variety of the plane: number of valid points and, over them, the min, max and range of R, C
+    and A (None where no point is valid)."""
+    valid = [p for p in points if p["valid"]]
+    out: dict[str, Any] = {"n_points": len(points), "n_valid": len(valid)}
+    for key in ("R", "C", "A"):
+        vals = [p[key] for p in valid]
+        out[key] = ({"min": min(vals), "max": max(vals), "range": max(vals) - min(vals)} if vals else None)
+    return out
