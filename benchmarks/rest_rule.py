@@ -4,7 +4,7 @@ For each scene of the speed-vs-error benchmark (900 grains: disks, the convex li
 non-convex library grain) and seed: pour from the paper's gas with a preset until the solver's rest
 rule (`warpgrain.sim.solver.quiet`, held for `Material.rest_time`) stops it, measure phi and Z in
 the 50 m RVE, continue the same state for 5 s of simulated time with the rest rule off, and measure
-again. DESIGN.md asks |dphi| < 0.002 and |dZ| < 0.02.
+again. docs/architecture.md asks |dphi| < 0.002 and |dZ| < 0.02.
 
     python benchmarks/rest_rule.py run [--scenes disk,convex,nonconvex] [--seeds 0] [--preset fast]
     python benchmarks/rest_rule.py report
@@ -118,7 +118,7 @@ def cmd_report(_: argparse.Namespace) -> None:
         "# Rest rule: phi and Z at rest and 5 s later",
         "",
         f"`python benchmarks/rest_rule.py run` then `report`; 900 grains, 50 m RVE; tolerance |dphi| < "
-        f"{PHI_TOL}, |dZ| < {Z_TOL} (DESIGN.md). One row per pour (file under runs/).",
+        f"{PHI_TOL}, |dZ| < {Z_TOL} (docs/architecture.md). One row per pour (file under runs/).",
         "",
         "| scene | preset | seed | at rest | rest at (s) | CPU (s) | phi | phi +5 s | dphi | Z | Z +5 s | dZ "
         "| grains > rest speed at the stop | ok (at rest and within both) | code |",

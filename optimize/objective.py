@@ -132,7 +132,7 @@ def weights_id(path: str | None) -> str:
 
 
 VAE_RVE_DIAMETER = VAE_SCENE.rve_diameter
-"""RVE circle diameter of the paper's measurements, m (DESIGN.md)."""
+"""RVE circle diameter of the paper's measurements, m (docs/architecture.md)."""
 
 
 def scene_for(n: int) -> tuple[tuple[float, float], float]:

@@ -26,7 +26,7 @@ EXAMPLES = Path(__file__).resolve().parents[1] / "data" / "examples"
     [
         # (R, C, A) each as (value, tolerance); None: not asserted. See test_descriptors for why.
         ("disk", ((1.0, 1e-3), (1.0, 1e-9), (1.0, 1e-6))),
-        ("ellipse_A05", ((0.5, 0.02), (1.0, 1e-9), (0.5, 1e-6))),  # DESIGN.md: R = b/a within 0.02
+        ("ellipse_A05", ((0.5, 0.02), (1.0, 1e-9), (0.5, 1e-6))),  # docs/architecture.md: R = b/a within 0.02
         ("rounded_rectangle", ((0.5, 0.075), (1.0, 1e-9), None)),
         ("square", ((0.0, 0.02), (1.0, 1e-9), (1.0, 1e-9))),
         ("c_shape", (None, (0.625, 0.01), None)),

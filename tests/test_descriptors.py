@@ -5,14 +5,14 @@ Tolerances (each assertion states its own; measured values in brackets):
 - disk (1000-gon): R = 1 exactly (no corner: every rho exceeds r_max), C, A = 1 to 1e-9,
   r_max = circumradius cos(pi/1000)... within 1e-4 [2e-5].
 - ellipses A = 0.2..0.95 (1000 vertices): A exact to 1e-12 (the polygon is an affine regular
-  polygon), C = 1 to 1e-9, the two tips are the corners and R = b/a within 0.02 (DESIGN.md)
+  polygon), C = 1 to 1e-9, the two tips are the corners and R = b/a within 0.02 (docs/architecture.md)
   [+0.017 at 0.2, +0.011 at 0.3, +0.003 at 0.9: the smoothing rounds the tips a little],
   r_max = b within 5e-4 relative [1.2e-4].
-- roundness laws of the smoothed definition (DESIGN.md): 8-point interpolating splines through
+- roundness laws of the smoothed definition (docs/architecture.md): 8-point interpolating splines through
   points of circles R >= 0.98 [0.984 with angular jitter, 0.995 without]; R of one outline
   resampled at 200 and 1000 points within 0.02 [0.003]; at 50 points within 0.02 on smooth outlines
   [0.001] but only within 0.035 where corners are finer than the 50-point spacing (GA-like grains
-  [0.025], the rounded rectangle [0.031]): a shortfall against DESIGN.md's 0.02, see the test.
+  [0.025], the rounded rectangle [0.031]): a shortfall against docs/architecture.md's 0.02, see the test.
 - rounded rectangles: r_max = half the short side within 5e-4 relative [1e-4]; R = rc / b within
   the band 0.85..1.01 [0.87-1.0]. The low side is the definition, not the code: a C2 cubic spline
   through a boundary whose curvature jumps (straight side -> arc) overshoots the jump by ~12%, so the
@@ -93,7 +93,7 @@ def test_ellipse(A):
     assert d["A"] == pytest.approx(A, abs=1e-12)
     assert d["C"] == pytest.approx(1.0, abs=1e-9)
     assert d["n_corners"] == 2  # the two tips, radius b^2/a
-    assert d["R"] == pytest.approx(A, abs=0.02)  # DESIGN.md (was 1e-3 before the smoothing)
+    assert d["R"] == pytest.approx(A, abs=0.02)  # docs/architecture.md (was 1e-3 before the smoothing)
     assert d["r_max"] == pytest.approx(3.0 * A, rel=5e-4)
 
 
@@ -246,7 +246,7 @@ def test_boundary_points_square_stays_square_ellipse_stays_smooth():
     np.testing.assert_array_equal(boundary_points(curve), curve)
 
 
-# ------------------------------------------------------------------ the smoothed roundness (DESIGN.md)
+# ------------------------------------------------- the smoothed roundness (docs/architecture.md)
 @pytest.mark.parametrize("seed", [0, 1, 2])
 @pytest.mark.parametrize("jitter", [0.0, 0.02])
 def test_interpolating_spline_through_circle_points_is_round(seed, jitter):
@@ -301,7 +301,7 @@ def _near_flip(v: np.ndarray) -> bool:
 @pytest.mark.parametrize("seed,sigma", [(5, 3.0), (6, 2.0), (7, 2.5), (8, 3.0)])
 def test_roundness_is_stable_under_resampling_ga_like(seed, sigma):
     """GA-like grains with real corners (R 0.2-0.75). 200 vs 1000 points: within 0.02 [0.003]. 50
-    points: within 0.035 [0.025]. DESIGN.md asks 0.02 at 50 points too; with corners of radius
+    points: within 0.035 [0.025]. docs/architecture.md asks 0.02 at 50 points too; with corners of radius
     0.1-0.3 r_max and a 50-point spacing of ~0.15 r_max the cubic spline through the samples cannot
     reproduce them that well (2 of 48 cases measured 0.021 and 0.025)."""
     curves = batch_spline(ga_like_control_points(12, seed, sigma=sigma), 500)

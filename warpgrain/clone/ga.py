@@ -1,6 +1,6 @@
 """Granular cloning: a DEAP genetic algorithm that deforms an ellipse until its (R, C, A) hit a target.
 
-The method is the paper's Sect. 2.1 (numbers in ``REFERENCE.md``), every number a `CloneParams`
+The method is the paper's Sect. 2.1 (its numbers in ``docs/architecture.md``), every number a `CloneParams`
 field with the paper's value as default:
 
 - start: ``n_points`` = 8 points equally spaced (in arc length) on an ellipse of the target aspect
@@ -58,7 +58,7 @@ INVALID_COST = 1.0e9
 
 @dataclass(frozen=True)
 class CloneParams:
-    """Every number of the cloning GA; defaults are the paper's (Sect. 2.1, REFERENCE.md).
+    """Every number of the cloning GA; defaults are the paper's (Sect. 2.1; docs/architecture.md).
 
     Lengths are in the GA's own units (the start ellipse has area ``start_area``); the returned
     grain is rescaled to ``grain_area`` m^2.

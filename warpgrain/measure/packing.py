@@ -11,7 +11,7 @@ grains of the RVE (see `warpgrain.measure.rve`),
 Z is the mean, over the RVE's grains, of the number of *distinct other grains* each one touches
 (walls do not count; a grain touching no one counts as 0, so rattlers pull Z down, as in the paper).
 Contacts are the pairs that exchange a force (the engine's ``solver.contact_pairs``). A *rattler* is
-a grain with fewer than 2 contacts (DESIGN.md); ``Z_no_rattlers`` is the mean over the RVE grains
+a grain with fewer than 2 contacts (docs/architecture.md); ``Z_no_rattlers`` is the mean over the RVE grains
 that are not rattlers, each with all its contacts (its contacts with rattlers included), which is
 Thornton's "mechanical coordination number" (2C - N1) / (N - N0 - N1) restricted to the RVE.
 
@@ -23,7 +23,7 @@ when the run layer knows it, else `default_gap_tol`. Geometric pairs with a gap 
 may be true near-misses the engine rightly ignores, so ``Z_geometric`` is an upper reading and the
 disagreement says how much of Z hangs on contacts lighter than the engine's resolution.
 
-RVE inside the packing (DESIGN.md): `rve_fit` checks that the circle lies below the free surface
+RVE inside the packing (docs/architecture.md): `rve_fit` checks that the circle lies below the free surface
 and inside the walls; `measure_packing` reports ``rve_inside`` and by how much it misses.
 
 Nothing here knows about the simulator: a packing is a list of grain shapes (`Grain`, one per
@@ -251,7 +251,7 @@ def voronoi_cells(
 
 # =============================================================================== RVE selection
 def rve_center(positions: np.ndarray) -> np.ndarray:
-    """Centre of the RVE: the mean grain centroid (2,) m (DESIGN.md)."""
+    """Centre of the RVE: the mean grain centroid (2,) m (docs/architecture.md)."""
     pos = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
     if len(pos) == 0:
         raise UserError("no grains to measure")
@@ -389,7 +389,7 @@ def contacts_by_gap(
 
 RATTLER_CONTACTS = 2
 """A grain with fewer contacts than this (with other grains; walls do not count) is a rattler
-(DESIGN.md): it carries no load through the packing, at most leans on one neighbour."""
+(docs/architecture.md): it carries no load through the packing, at most leans on one neighbour."""
 GAP_TOL_FRACTION = 1e-3
 """`default_gap_tol` = this x the smallest equivalent diameter of the grain types: the fallback
 gap tolerance of the geometric contact count when the engine does not state its own bound
@@ -652,7 +652,7 @@ def measure_packing(
     ``grains``: the grain types (one `Grain`, or a list indexed by ``type_of_grain`` (n,) int);
     ``positions`` (n, 2) m and ``angles`` (n,) rad: each grain's centroid and rotation from its
     local frame; ``pairs`` (m, 2) int: grain pairs in contact, i.e. exchanging a force (wall rows,
-    with an index outside [0, n), are ignored); ``rve_diameter`` m (DESIGN.md: 50); ``center``
+    with an index outside [0, n), are ignored); ``rve_diameter`` m (docs/architecture.md: 50); ``center``
     (2,) m, default the mean centroid; ``walls`` the box's wall lines (see `box_walls`), so cells
     of grains on a wall stop at the wall and the RVE is checked against them; ``surface_spacing``
     m, None = the grains' DEM nodes; ``gap_tol`` m, the geometric count's tolerance (None =

@@ -1,4 +1,4 @@
-"""Shape descriptors of a grain: roundness R, convexity C, aspect ratio A (DESIGN.md definitions).
+"""Shape descriptors of a grain: roundness R, convexity C, aspect ratio A (definitions: docs/architecture.md).
 
 - C = area / convex-hull area.
 - A = sqrt(lambda_min / lambda_max) of the area second-moment tensor (b/a for an ellipse).
@@ -8,7 +8,7 @@
   below r_max, the radius of the largest inscribed circle of the grain itself (not of the smoothed
   curve); R = mean(rho_corner) / r_max, and R = 1 for a shape without corners (a disk).
 
-Smoothing (DESIGN.md: "the spline is then smoothed", the paper Sect. 2.1). What: the spline is
+Smoothing (the paper, Sect. 2.1: "the spline is then smoothed"; docs/architecture.md). What: the spline is
 sampled at M = 500 points of uniform arc length and the closed curve z = x + iy is low-pass filtered
 in arc length with a Gaussian of width sigma, then rescaled about its centroid so that a circle is
 left exactly as it was (in Fourier terms harmonic n is multiplied by exp(-sigma^2 w0^2 (n^2 - 1) / 2),
@@ -100,9 +100,9 @@ from scipy.ndimage import minimum_filter1d
 from warpgrain.shape.grain import Grain, ShapeError, _check_vertices, polygon_area
 
 N_POINTS = 500
-"""Points on the spline at which curvature is measured (DESIGN.md)."""
+"""Points on the spline at which curvature is measured (docs/architecture.md)."""
 CORNER_WINDOW = 20
-"""A corner is a curvature-radius minimum over this many points ahead and behind (DESIGN.md)."""
+"""A corner is a curvature-radius minimum over this many points ahead and behind (docs/architecture.md)."""
 SHARP_RATIO = 0.08
 """Corners with rho / r_max below this are 'sharp' (the GA's penalty, paper eq. 4)."""
 SPLINE_TOLERANCE = 2.0e-3

@@ -18,7 +18,7 @@ from warpgrain.errors import UserError
 from warpgrain.shape.levelset import LevelSet, build_levelset
 
 DEFAULT_N_NODES = 100
-"""Boundary nodes per grain; about 100 is the paper-scale resolution (REFERENCE.md)."""
+"""Boundary nodes per grain; about 100 is the paper-scale resolution (docs/architecture.md)."""
 DEFAULT_LS_CELLS_PER_DIAMETER = 40.0
 """Default level-set spacing = equivalent diameter / this."""
 DEFAULT_LS_PADDING_CELLS = 3.0

@@ -16,9 +16,10 @@ Definitions:
   the shorter way round, is longer than ``BOTTLENECK_ARC_FACTOR * threshold`` (pi by default).
   The arc condition is what "non-adjacent" means: it leaves out the pairs on either side of a
   rounded tip, whose arc is at most pi/2 times their distance, and flags a waist, a neck or a thin
-  finger. The paper's threshold is 7 at grain area 300 (``REFERENCE.md``); the scale-free default
-  is ``BOTTLENECK_REL * sqrt(area)`` with BOTTLENECK_REL = 7 / sqrt(300) = 0.404. An ellipse of
-  aspect ratio 0.2 (the GA's most elongated target) is not a bottleneck by this rule; a peanut
+  finger. The paper's threshold is 7 at grain area 300 (Sect. 2.1; ``docs/architecture.md``);
+  the scale-free default is ``BOTTLENECK_REL * sqrt(area)`` with BOTTLENECK_REL = 7 / sqrt(300)
+  = 0.404. An ellipse of aspect ratio 0.2 (the GA's most elongated target) is not a bottleneck by
+  this rule; a peanut
   whose waist is narrower than 0.404 sqrt(area) is; so is a finger thinner than that and longer
   than about 1.5 times its width.
 - Sharp corner: a corner (see `warpgrain.shape.descriptors`) with rho / r_max < 0.08.
