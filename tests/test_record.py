@@ -6,7 +6,15 @@ import numpy as np
 import pytest
 import shapely
 
-from warpgrain.record import Recorder, read_poses, read_recording, triangulate
+from warpgrain.record import (
+    Recorder,
+    camera_view_rect,
+    read_blueprint,
+    read_component,
+    read_poses,
+    read_recording,
+    triangulate,
+)
 from warpgrain.shape import Grain
 
 
@@ -112,3 +120,68 @@ def test_recorder_checks_its_input(tmp_path) -> None:
     rec.close()
     with pytest.raises(ValueError, match="stride"):
         Recorder(tmp_path / "y.rrd", stride=0)
+
+
+def settled_pile(tmp_path, with_summary: bool = True):
+    """A recording of a 'pour' that ends in a 60-grain pile on the floor of the paper's box."""
+    th = np.linspace(0, 2 * np.pi, 40, endpoint=False)
+    outline = np.c_[1.6 * np.cos(th), 1.0 * np.sin(th)]
+    n = 60
+    rng = np.random.default_rng(1)
+    gas = np.c_[rng.uniform(2, 106, n), rng.uniform(100, 400, n)]  # spread over the whole box
+    pile = np.c_[20.0 + 3.2 * (np.arange(n) % 20), 1.0 + 2.0 * (np.arange(n) // 20)]
+    path = tmp_path / "pile.rrd"
+    with Recorder(path) as rec:
+        rec.log_scene([outline], np.zeros(n, dtype=int), box=(108.0, 402.0))
+        rec.log_frame(0.0, gas, np.zeros(n), {"kinetic_energy": 5.0, "contacts": 0}, step=0)
+        rec.log_frame(4.0, pile, np.zeros(n), {"kinetic_energy": 0.0, "contacts": 80}, step=100, force=True)
+        rec.log_rve((50.0, 3.0), 5.0)
+        if with_summary:
+            rec.log_summary({"phi": 0.8123, "Z": 3.9, "n_grains": n, "extra": [1, 2]})
+    lo = pile.min(axis=0) - 1.6
+    hi = pile.max(axis=0) + 1.6
+    return path, lo, hi
+
+
+def test_packing_view_frames_the_final_pile_not_the_box(tmp_path) -> None:
+    path, lo, hi = settled_pile(tmp_path)
+    (view,) = [v for v in read_blueprint(path)["views"] if v["class"] == "3D"]
+    assert view["origin"] == "/packing"
+    eye = view["properties"]["EyeControls3D:position"]
+    target = view["properties"]["EyeControls3D:look_target"]
+    assert eye[:2] == pytest.approx(target[:2]) and eye[2] > 0  # straight down on the plane
+    assert view["properties"]["EyeControls3D:eye_up"] == [0.0, 1.0, 0.0]  # world y up on screen
+    seen_lo, seen_hi = camera_view_rect(eye)  # a square view; a wider one shows more
+    assert np.all(seen_lo <= lo) and np.all(seen_hi >= hi)  # the whole pile is in view
+    assert seen_hi[1] - seen_lo[1] < 0.2 * 402.0  # ... and fills it: far less than the box height
+    assert seen_hi[0] - seen_lo[0] < 1.3 * (hi - lo).max()
+
+
+def test_blueprint_has_summary_and_whole_pour_metrics_on_sim_time(tmp_path) -> None:
+    path, _, _ = settled_pile(tmp_path)
+    bp = read_blueprint(path)
+    assert bp["time_panel"]["TimePanelBlueprint:timeline"] == "sim_time"
+    docs = [v for v in bp["views"] if v["class"] == "TextDocument"]
+    assert [v["origin"] for v in docs] == ["/summary"]
+    plots = {v["origin"]: v for v in bp["views"] if v["class"] == "TimeSeries"}
+    assert set(plots) == {"/metrics/kinetic_energy", "/metrics/contacts"}
+    assert plots["/metrics/kinetic_energy"]["name"] == "kinetic energy (J/m)"
+    (ranges,) = [v for k, v in plots["/metrics/contacts"]["properties"].items() if "VisibleTimeRanges" in k]
+    assert ranges["timeline"] == "sim_time"
+    # An infinite boundary is the union's null variant; a cursor-relative one would carry a number.
+    assert ranges["range"] == {"start": None, "end": None}
+    (_, text), = read_component(path, "summary", "TextDocument:text")
+    assert "| phi | 0.8123 |" in text[0] and '"extra"' in text[0]
+    (_, names), = read_component(path, "metrics/contacts", "SeriesLines:names")
+    assert names == ["contacts (grain pairs)"]
+
+
+def test_blueprint_without_summary_or_frames(tmp_path) -> None:
+    path, _, _ = settled_pile(tmp_path, with_summary=False)
+    assert not [v for v in read_blueprint(path)["views"] if v["class"] == "TextDocument"]
+    empty = tmp_path / "empty.rrd"
+    with Recorder(empty) as rec:
+        rec.log_scene([c_shape()], np.zeros(3, dtype=int), box=(36.0, 402.0))
+    (view,) = [v for v in read_blueprint(empty)["views"] if v["class"] == "3D"]
+    seen_lo, seen_hi = camera_view_rect(view["properties"]["EyeControls3D:position"])
+    assert seen_hi[1] - seen_lo[1] >= 402.0  # nothing poured yet: the box is what there is

@@ -11,12 +11,17 @@ Layout of a recording (rerun-sdk 0.41):
   the viewer draws every grain from the one outline and a 900-grain frame costs 900 poses
   (28 bytes each before compression), never the outlines again.
 * ``/packing/rve`` (static, optional): the RVE circle.
-* ``/metrics/NAME``: one ``Scalars`` per recorded frame (kinetic energy, contacts, ...).
-* ``/summary`` (static, optional): the result as a JSON text document.
+* ``/metrics/NAME``: one ``Scalars`` per recorded frame (kinetic energy, contacts, ...), with a
+  static ``SeriesLines`` name that carries the unit (`METRIC_UNITS`).
+* ``/summary`` (static, optional): the result as markdown, a table of the main numbers then every
+  field as JSON.
 
 Time lines: ``sim_time`` (a duration, s of simulated time) and ``step`` (a sequence) when given.
 The wall-clock ``log_time`` time line is switched off, so a file depends only on what was logged.
-A default blueprint lays out the packing view beside one time-series view per metric.
+The default blueprint is sent on `Recorder.close`, when the pile is known: the packing view looks
+straight down (world y up) on the last recorded pile and the RVE (`camera_for`; not the whole
+box, of which a settled pile fills a few per cent), beside the summary and one time-series view
+per metric over the whole pour; the time panel opens on ``sim_time``.
 
 This module takes plain arrays: it does not import the simulator (data flows sim -> record).
 """
@@ -48,6 +53,22 @@ PALETTE = [
 
 DEFAULT_METRICS = ("kinetic_energy", "contacts")
 """Metrics that get their own time-series view in the default layout."""
+
+METRIC_UNITS = {"kinetic_energy": "J/m", "contacts": "grain pairs", "elastic_energy": "J/m"}
+"""Units shown in a metric's series and view names (energies per metre of depth: the scene is 2D)."""
+
+EYE_FOV_Y = float(np.radians(55.0))
+"""Vertical field of view of rerun's 3D eye (``Eye::DEFAULT_FOV_Y`` in re_view_spatial, 55 degrees):
+the eye height that frames the pile follows from it."""
+
+FRAME_MARGIN = 1.15
+"""The packing view opens on the pile plus this much room (15 %) around it."""
+
+SUMMARY_KEYS = (
+    "phi", "Z", "Z_no_rattlers", "rattlers", "n_grains", "n_in_rve", "rve_diameter", "rve_inside",
+    "steps", "sim_time_s", "at_rest", "stop_reason", "preset", "seed",
+)
+"""Fields of a result shown first, as a table, in the summary view (the whole result follows)."""
 
 
 def _vertices_of(shape: Any) -> np.ndarray:
@@ -98,6 +119,68 @@ def _entity_name(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9_]+", "_", str(name)).strip("_") or "metric"
 
 
+def metric_label(name: str) -> str:
+    """A metric's display name with its unit: ``kinetic_energy`` -> ``kinetic energy (J/m)``."""
+    key = _entity_name(name)
+    unit = METRIC_UNITS.get(key)
+    words = key.replace("_", " ")
+    return f"{words} ({unit})" if unit else words
+
+
+def pile_bounds(
+    positions: np.ndarray, reach: np.ndarray, rve: tuple[Sequence[float], float] | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Lower-left and upper-right corners (2,) m of what a reviewer wants in view: every grain
+    (centre +- its bounding radius ``reach`` (n,) m) and the RVE circle ``(centre, diameter)``."""
+    pos = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
+    r = np.asarray(reach, dtype=np.float64).reshape(-1, 1)
+    lo, hi = (pos - r).min(axis=0), (pos + r).max(axis=0)
+    if rve is not None:
+        c, half = np.asarray(rve[0], dtype=np.float64), 0.5 * float(rve[1])
+        lo, hi = np.minimum(lo, c - half), np.maximum(hi, c + half)
+    return lo, hi
+
+
+def camera_for(
+    lo: Sequence[float], hi: Sequence[float], margin: float = FRAME_MARGIN
+) -> dict[str, list[float]]:
+    """The 3D eye that looks straight down (y up on screen) on the rectangle [lo, hi] m of the
+    z = 0 plane and frames it, with ``margin``, in a square view: ``{"position", "look_target",
+    "eye_up"}``. A wider view only shows more on the sides."""
+    lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
+    centre = 0.5 * (lo + hi)
+    half = 0.5 * margin * float(np.max(hi - lo))
+    height = half / np.tan(0.5 * EYE_FOV_Y)
+    return {
+        "position": [float(centre[0]), float(centre[1]), float(height)],
+        "look_target": [float(centre[0]), float(centre[1]), 0.0],
+        "eye_up": [0.0, 1.0, 0.0],
+    }
+
+
+def camera_view_rect(position: Sequence[float], aspect: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """Corners (2,) m of the part of the z = 0 plane a downward eye at ``position`` shows in a
+    view ``aspect`` = width / height, with rerun's field of view (the inverse of `camera_for`)."""
+    half_h = float(position[2]) * np.tan(0.5 * EYE_FOV_Y)
+    half = np.array([aspect * half_h, half_h])
+    c = np.asarray(position[:2], dtype=np.float64)
+    return c - half, c + half
+
+
+def summary_markdown(result: Mapping[str, Any]) -> str:
+    """A result as markdown: the numbers a reviewer reads first as a table, then the whole JSON."""
+
+    def cell(v: Any) -> str:
+        if isinstance(v, float):
+            return f"{v:.4g}"
+        return str(v)
+
+    rows = [f"| {k} | {cell(result[k])} |" for k in SUMMARY_KEYS if k in result]
+    table = "| quantity | value |\n|---|---|\n" + "\n".join(rows) if rows else ""
+    text = json.dumps(result, indent=2, default=float)
+    return f"## Result\n\n{table}\n\n### All fields\n\n```json\n{text}\n```\n"
+
+
 class Recorder:
     """Writes one .rrd file: `log_scene` once, `log_frame` as the run goes, then `close`.
 
@@ -130,6 +213,12 @@ class Recorder:
         self._calls = 0
         self._type_of_grain: np.ndarray | None = None
         self._members: list[np.ndarray] = []
+        self._reach: np.ndarray | None = None  # (n,) m, each grain's bounding radius
+        self._last_positions: np.ndarray | None = None
+        self._box: tuple[float, float] | None = None
+        self._box_origin = (0.0, 0.0)
+        self._rve: tuple[Sequence[float], float] | None = None
+        self._has_summary = False
         self._rr = rr
         self._rec = rr.RecordingStream(application_id, recording_id=uuid.uuid4())
         self._rec.set_log_time_enabled(False)
@@ -149,7 +238,7 @@ class Recorder:
         ``grain_types``: outlines (V_k, 2) m in each type's local frame, or objects with a
         ``.vertices`` array (such as `Grain`); ``type_of_grain`` (n,) int: the type of each grain;
         ``box`` (width, height) m of the open box whose floor's left end is at ``box_origin``.
-        Sends the default layout (packing view looking down on the box, metric plots beside).
+        The default layout is sent on `close`, when the pile it frames is known.
         """
         rr = self._rr
         tog = np.asarray(type_of_grain, dtype=np.int64).reshape(-1)
@@ -158,6 +247,9 @@ class Recorder:
             raise ValueError(f"type_of_grain must lie in [0, {len(outlines) - 1}]")
         self._type_of_grain = tog
         self._members = [np.flatnonzero(tog == k) for k in range(len(outlines))]
+        self._reach = np.array([float(np.max(np.hypot(*v.T))) for v in outlines])[tog]
+        for name in self.metrics:
+            self._rec.log(f"metrics/{name}", rr.SeriesLines(names=metric_label(name)), static=True)
         self._rec.log("packing", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         for k, v in enumerate(outlines):
             pts, tri = triangulate(v)
@@ -179,25 +271,44 @@ class Recorder:
             w, h = float(box[0]), float(box[1])
             x0, y0 = float(box_origin[0]), float(box_origin[1])
             walls = np.array([[x0, y0 + h, 0], [x0, y0, 0], [x0 + w, y0, 0], [x0 + w, y0 + h, 0]], np.float32)
+            # Thin against the pile, not the box: a wall is as wide as a few grains' outlines.
             self._rec.log(
-                "packing/box", rr.LineStrips3D([walls], radii=0.003 * w, colors=[20, 20, 20]), static=True
+                "packing/box", rr.LineStrips3D([walls], radii=0.1, colors=[20, 20, 20]), static=True
             )
-        self._send_blueprint(box, box_origin)
+            self._box, self._box_origin = (w, h), (x0, y0)
 
-    def _send_blueprint(self, box: tuple[float, float] | None, origin: tuple[float, float]) -> None:
+    def view_bounds(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """Corners (2,) m the packing view frames: the last recorded pile and the RVE; the box
+        before any frame; None without either."""
+        if self._last_positions is not None and self._reach is not None:
+            return pile_bounds(self._last_positions, self._reach, self._rve)
+        if self._box is not None:
+            o = np.asarray(self._box_origin, dtype=np.float64)
+            return o, o + np.asarray(self._box, dtype=np.float64)
+        return None
+
+    def _send_blueprint(self) -> None:
         import rerun.blueprint as rrb
 
-        eye = None
-        if box is not None:
-            cx, cy = origin[0] + 0.5 * box[0], origin[1] + 0.5 * box[1]
-            eye = rrb.EyeControls3D(
-                position=[cx, cy, 1.2 * max(box)], look_target=[cx, cy, 0.0], eye_up=[0.0, 1.0, 0.0]
-            )
-        plots = [rrb.TimeSeriesView(origin=f"/metrics/{m}", name=m) for m in self.metrics]
-        packing = rrb.Spatial3DView(origin="/packing", name="packing", eye_controls=eye)
-        layout = rrb.Horizontal(packing, rrb.Vertical(*plots), column_shares=[3, 2]) if plots else packing
+        bounds = self.view_bounds()
+        eye = None if bounds is None else rrb.EyeControls3D(**camera_for(*bounds))
+        whole_pour = rrb.VisibleTimeRange(
+            "sim_time", start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite()
+        )
+        plots = [
+            rrb.TimeSeriesView(origin=f"/metrics/{m}", name=metric_label(m), time_ranges=whole_pour)
+            for m in self.metrics
+        ]
+        packing = rrb.Spatial3DView(origin="/packing", name="packing (final pile framed)", eye_controls=eye)
+        side: list[Any] = []
+        if self._has_summary:
+            side.append(rrb.TextDocumentView(origin="/summary", name="summary"))
+        side += plots
+        layout = rrb.Horizontal(packing, rrb.Vertical(*side), column_shares=[3, 2]) if side else packing
         self._rec.send_blueprint(
-            rrb.Blueprint(layout, collapse_panels=True), make_active=True, make_default=True
+            rrb.Blueprint(layout, rrb.TimePanel(timeline="sim_time"), collapse_panels=True),
+            make_active=True,
+            make_default=True,
         )
 
     def log_rve(self, center: Sequence[float], diameter: float, segments: int = 256) -> None:
@@ -205,6 +316,7 @@ class Recorder:
         rr = self._rr
         th = np.linspace(0.0, 2.0 * np.pi, segments + 1)
         r = 0.5 * float(diameter)
+        self._rve = ((float(center[0]), float(center[1])), float(diameter))
         ring = np.c_[center[0] + r * np.cos(th), center[1] + r * np.sin(th), np.full_like(th, 0.01)]
         self._rec.log(
             "packing/rve",
@@ -213,9 +325,12 @@ class Recorder:
         )
 
     def log_summary(self, result: Mapping[str, Any]) -> None:
-        """Log a result dict (JSON-serialisable) as a static text document at ``/summary``."""
-        text = json.dumps(result, indent=2, default=float)
-        self._rec.log("summary", self._rr.TextDocument(text), static=True)
+        """Log a result dict (JSON-serialisable) as a static markdown document at ``/summary``: a
+        table of the main numbers, then every field as JSON (`summary_markdown`)."""
+        rr = self._rr
+        doc = rr.TextDocument(summary_markdown(result), media_type=rr.MediaType.MARKDOWN)
+        self._rec.log("summary", doc, static=True)
+        self._has_summary = True
 
     # ----------------------------------------------------------------- frames (temporal)
     def log_frame(
@@ -246,6 +361,7 @@ class Recorder:
             raise ValueError(
                 f"frame has {len(pos)} positions and {len(ang)} angles for {len(self._type_of_grain)} grains"
             )
+        self._last_positions = pos.astype(np.float64)
         self._rec.set_time("sim_time", duration=float(t))
         if step is not None:
             self._rec.set_time("step", sequence=int(step))
@@ -265,10 +381,12 @@ class Recorder:
 
     # ----------------------------------------------------------------- end
     def close(self) -> None:
-        """Flush and finish the file (writes rerun's footer). Safe to call twice."""
+        """Send the default layout (framing the last recorded pile), flush and finish the file
+        (writes rerun's footer). Safe to call twice."""
         if self._closed:
             return
         self._closed = True
+        self._send_blueprint()
         self._rec.flush()
         self._rec.disconnect()
 
