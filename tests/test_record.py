@@ -11,6 +11,7 @@ from warpgrain.record import (
     camera_view_rect,
     read_blueprint,
     read_component,
+    read_metric,
     read_poses,
     read_recording,
     triangulate,
@@ -185,3 +186,47 @@ def test_blueprint_without_summary_or_frames(tmp_path) -> None:
     (view,) = [v for v in read_blueprint(empty)["views"] if v["class"] == "3D"]
     seen_lo, seen_hi = camera_view_rect(view["properties"]["EyeControls3D:position"])
     assert seen_hi[1] - seen_lo[1] >= 402.0  # nothing poured yet: the box is what there is
+
+
+def test_metrics_go_out_in_columns_not_a_chunk_per_scalar(tmp_path, monkeypatch) -> None:
+    import rerun as rr
+
+    import warpgrain.record as record
+
+    monkeypatch.setattr(record, "METRIC_FLUSH_ROWS", 4)
+    path = tmp_path / "m.rrd"
+    with Recorder(path) as rec:
+        rec.log_scene([c_shape()], np.zeros(2, dtype=int))
+        for k in range(10):
+            rec.log_frame(0.5 * k, np.zeros((2, 2)), np.zeros(2), {"kinetic_energy": 10.0 - k}, step=k)
+    chunks = [
+        c.num_rows
+        for c in rr.chunk.RrdReader(str(path)).store().stream()
+        if str(c.entity_path) == "/metrics/kinetic_energy" and not c.is_static
+    ]
+    assert sorted(chunks) == [2, 4, 4]  # two full batches, the rest on close
+    t, v = read_metric(path, "kinetic_energy")
+    assert t.tolist() == [0.5 * k for k in range(10)] and v.tolist() == [10.0 - k for k in range(10)]
+    steps = read_component(path, "metrics/kinetic_energy", "Scalars:scalars", "step")
+    assert [s for s, _ in steps] == list(range(10))
+
+
+def test_small_packing_frames_cost_no_more_than_their_poses(tmp_path, monkeypatch) -> None:
+    """40 grains (an optimiser packing): 1,120 bytes of poses a frame. Rerun's default batcher,
+    made to write every row at once as it did when a pour took longer per frame than its tick,
+    cost ~4.8 KB a frame (a chunk per pose frame and per scalar); the recorder's own batcher
+    merges by size, so the variable is ignored and a frame costs its (compressed) poses."""
+    monkeypatch.setenv("RERUN_FLUSH_NUM_ROWS", "1")
+    n, n_frames = 40, 60
+    rng = np.random.default_rng(2)
+    sizes = []
+    for frames in (0, n_frames):
+        path = tmp_path / f"small{frames}.rrd"
+        with Recorder(path) as rec:
+            rec.log_scene([c_shape()], np.zeros(n, dtype=int), box=(20.0, 100.0))
+            for f in range(frames):
+                metrics = {"kinetic_energy": float(f), "contacts": f}
+                rec.log_frame(0.2 * f, rng.uniform(0, 20, (n, 2)), rng.uniform(-3, 3, n), metrics, step=f)
+        sizes.append(path.stat().st_size)
+    per_frame = (sizes[1] - sizes[0]) / n_frames
+    assert per_frame < 28 * n + 100

@@ -11,10 +11,14 @@ Layout of a recording (rerun-sdk 0.41):
   the viewer draws every grain from the one outline and a 900-grain frame costs 900 poses
   (28 bytes each before compression), never the outlines again.
 * ``/packing/rve`` (static, optional): the RVE circle.
-* ``/metrics/NAME``: one ``Scalars`` per recorded frame (kinetic energy, contacts, ...), with a
-  static ``SeriesLines`` name that carries the unit (`METRIC_UNITS`).
+* ``/metrics/NAME``: one ``Scalars`` row per recorded frame (kinetic energy, contacts, ...), sent
+  in columns (`METRIC_FLUSH_ROWS` rows a chunk, the rest on close) rather than a chunk per scalar,
+  with a static ``SeriesLines`` name that carries the unit (`METRIC_UNITS`).
 * ``/summary`` (static, optional): the result as markdown, a table of the main numbers then every
   field as JSON.
+
+Chunks: rows of one entity are merged by size (`file_batcher_config`), never by wall time, so a
+frame costs its data and not a chunk's framing, and the file does not depend on machine speed.
 
 Time lines: ``sim_time`` (a duration, s of simulated time) and ``step`` (a sequence) when given.
 The wall-clock ``log_time`` time line is switched off, so a file depends only on what was logged.
@@ -63,6 +67,13 @@ the eye height that frames the pile follows from it."""
 
 FRAME_MARGIN = 1.15
 """The packing view opens on the pile plus this much room (15 %) around it."""
+
+CHUNK_BYTES = 1 << 20
+"""Rows of one entity are merged into chunks of about this size (1 MiB, rerun's own default target)."""
+
+METRIC_FLUSH_ROWS = 512
+"""Metric rows held before they are written as one column chunk (`Recorder.log_frame` batches
+them; the rest go out on `Recorder.close`): a chunk per scalar cost ~2 KiB of schema for 8 bytes."""
 
 SUMMARY_KEYS = (
     "phi", "Z", "Z_no_rattlers", "rattlers", "n_grains", "n_in_rve", "rve_diameter", "rve_inside",
@@ -117,6 +128,23 @@ def _z_quaternions(angles: np.ndarray) -> np.ndarray:
 
 def _entity_name(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9_]+", "_", str(name)).strip("_") or "metric"
+
+
+def file_batcher_config() -> Any:
+    """Rerun's chunk batcher set to merge rows by size alone (`CHUNK_BYTES`), never by wall time.
+
+    Its default flushes on a wall-clock tick, so a pour that takes longer per frame than the tick
+    wrote every frame's poses as their own chunk (~1.3 KiB of framing for a 40-grain frame's 1.1 KiB
+    of poses) and the file depended on how fast the machine ran. A recording is a file, not a live
+    view, so nothing is lost by waiting; ``close`` flushes the rest.
+    """
+    from datetime import timedelta
+
+    import rerun as rr
+
+    return rr.ChunkBatcherConfig(
+        flush_tick=timedelta(days=365), flush_num_bytes=CHUNK_BYTES, flush_num_rows=2**62
+    )
 
 
 def metric_label(name: str) -> str:
@@ -219,8 +247,12 @@ class Recorder:
         self._box_origin = (0.0, 0.0)
         self._rve: tuple[Sequence[float], float] | None = None
         self._has_summary = False
+        # name -> (sim_time s, step or None, value) rows not yet written (see METRIC_FLUSH_ROWS)
+        self._metric_rows: dict[str, list[tuple[float, int | None, float]]] = {}
         self._rr = rr
-        self._rec = rr.RecordingStream(application_id, recording_id=uuid.uuid4())
+        self._rec = rr.RecordingStream(
+            application_id, recording_id=uuid.uuid4(), batcher_config=file_batcher_config()
+        )
         self._rec.set_log_time_enabled(False)
         self._rec.save(str(self.path))
         self._closed = False
@@ -375,9 +407,25 @@ class Recorder:
                 f"packing/grains/type_{k}", rr.InstancePoses3D(translations=trans, quaternions=quat[idx])
             )
         for name, value in (metrics or {}).items():
-            self._rec.log(f"metrics/{_entity_name(name)}", rr.Scalars(float(value)))
+            rows = self._metric_rows.setdefault(_entity_name(name), [])
+            rows.append((float(t), None if step is None else int(step), float(value)))
+            if len(rows) >= METRIC_FLUSH_ROWS:
+                self._flush_metric(_entity_name(name))
         self.frames += 1
         return True
+
+    def _flush_metric(self, name: str) -> None:
+        """Write the held rows of metric ``name`` as one chunk (`rerun.send_columns`)."""
+        rows = self._metric_rows.pop(name, [])
+        if not rows:
+            return
+        rr = self._rr
+        times = np.array([r[0] for r in rows], dtype=np.float64)
+        indexes = [rr.TimeColumn("sim_time", duration=times)]
+        if all(r[1] is not None for r in rows):
+            indexes.append(rr.TimeColumn("step", sequence=np.array([r[1] for r in rows], dtype=np.int64)))
+        values = np.array([r[2] for r in rows], dtype=np.float64)
+        self._rec.send_columns(f"metrics/{name}", indexes=indexes, columns=rr.Scalars.columns(scalars=values))
 
     # ----------------------------------------------------------------- end
     def close(self) -> None:
@@ -386,6 +434,8 @@ class Recorder:
         if self._closed:
             return
         self._closed = True
+        for name in list(self._metric_rows):
+            self._flush_metric(name)
         self._send_blueprint()
         self._rec.flush()
         self._rec.disconnect()
