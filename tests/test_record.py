@@ -230,3 +230,40 @@ def test_small_packing_frames_cost_no_more_than_their_poses(tmp_path, monkeypatc
         sizes.append(path.stat().st_size)
     per_frame = (sizes[1] - sizes[0]) / n_frames
     assert per_frame < 28 * n + 100
+
+
+def square(side: float = 2.0) -> np.ndarray:
+    h = 0.5 * side
+    return np.array([[-h, -h], [h, -h], [h, h], [-h, h]])
+
+
+def test_physics_layers_show_contacts_coordination_and_rattlers(tmp_path) -> None:
+    # A row of four 2 m squares: 0-1 overlap by 0.2 m (0.4 m^2), 1-2 by 0.05 m (0.1 m^2), 2-3
+    # just touch (no overlap). Degrees 1, 2, 2, 1: grains 0 and 3 are rattlers.
+    pos = np.array([[0.0, 0.0], [1.8, 0.0], [3.75, 0.0], [5.75, 0.0]])
+    pairs = np.array([[0, 1], [1, 2], [2, 3]])
+    path = tmp_path / "phys.rrd"
+    with Recorder(path) as rec:
+        rec.log_scene([square()], np.zeros(4, dtype=int))
+        rec.log_frame(0.0, pos, np.zeros(4), pairs=pairs)
+    (_, ids), = read_component(path, "packing/coordination", "Points3D:class_ids", "sim_time")[-1:]
+    assert ids == [1, 2, 2, 1]
+    static_labels = read_component(path, "packing/coordination", "Points3D:labels")
+    assert static_labels[0][1][2] == "grain 2, type 0"
+    (_, rattlers), = read_component(path, "packing/rattlers", "Points3D:positions", "sim_time")
+    assert np.allclose(np.array(rattlers)[:, :2], pos[[0, 3]])
+    (_, strips), = read_component(path, "packing/contacts", "LineStrips3D:strips", "sim_time")
+    assert np.allclose(np.array(strips)[:, :, :2], pos[pairs], atol=1e-2)  # centre to centre
+    (_, widths), = read_component(path, "packing/contacts", "LineStrips3D:radii", "sim_time")
+    assert widths[0] > widths[1] > widths[2]  # wider where the outlines overlap more
+    assert widths[1] / widths[2] > 2.0
+
+
+def test_physics_layers_switch_off(tmp_path) -> None:
+    path = tmp_path / "plain.rrd"
+    with Recorder(path, physics_layers=False) as rec:
+        rec.log_scene([square()], np.zeros(2, dtype=int))
+        rec.log_frame(0.0, np.array([[0.0, 0.0], [1.9, 0.0]]), np.zeros(2), pairs=np.array([[0, 1]]))
+    ents = read_recording(path)["entities"]
+    assert "/packing/grains/type_0" in ents
+    assert not {"/packing/contacts", "/packing/coordination", "/packing/rattlers"} & set(ents)

@@ -11,6 +11,12 @@ Layout of a recording (rerun-sdk 0.41):
   the viewer draws every grain from the one outline and a 900-grain frame costs 900 poses
   (28 bytes each before compression), never the outlines again.
 * ``/packing/rve`` (static, optional): the RVE circle.
+* Physics layers (``physics_layers``, when `Recorder.log_frame` gets the pairs in contact):
+  ``/packing/contacts`` the contact network, a segment between the centres of each pair, wider
+  and brighter with the pair's overlap (`pair_overlaps`, the force stand-in);
+  ``/packing/coordination`` a marker at each grain's centre coloured by its number of grain
+  contacts (an annotation context names the classes; static labels give grain id and type on
+  hover); ``/packing/rattlers`` grains with fewer than 2 grain contacts (walls not counted).
 * ``/metrics/NAME``: one ``Scalars`` row per recorded frame (kinetic energy, contacts, ...), sent
   in columns (`METRIC_FLUSH_ROWS` rows a chunk, the rest on close) rather than a chunk per scalar,
   with a static ``SeriesLines`` name that carries the unit (`METRIC_UNITS`).
@@ -74,6 +80,20 @@ CHUNK_BYTES = 1 << 20
 METRIC_FLUSH_ROWS = 512
 """Metric rows held before they are written as one column chunk (`Recorder.log_frame` batches
 them; the rest go out on `Recorder.close`): a chunk per scalar cost ~2 KiB of schema for 8 bytes."""
+
+MAX_CLASS_CONTACTS = 6
+"""Grains with this many contacts or more share the top coordination colour."""
+
+COORDINATION_COLOURS = [
+    (200, 30, 30),  # 0 contacts: a rattler
+    (240, 120, 40),  # 1: a rattler
+    (250, 210, 60),
+    (150, 200, 80),
+    (60, 170, 120),
+    (40, 120, 170),
+    (70, 50, 140),  # MAX_CLASS_CONTACTS or more
+]
+"""Colour of a grain's centre marker by its number of grain contacts (class id = min(count, 6))."""
 
 SUMMARY_KEYS = (
     "phi", "Z", "Z_no_rattlers", "rattlers", "n_grains", "n_in_rve", "rve_diameter", "rve_inside",
@@ -147,6 +167,35 @@ def file_batcher_config() -> Any:
     )
 
 
+def placed_polygons(
+    outlines: Sequence[np.ndarray], type_of_grain: np.ndarray, positions: np.ndarray, angles: np.ndarray
+) -> np.ndarray:
+    """Shapely polygons (n,) of every grain's outline (its type's, local frame) at its pose."""
+    import shapely
+
+    polys = []
+    for k, p, a in zip(type_of_grain, positions, angles, strict=True):
+        c, s = np.cos(a), np.sin(a)
+        v = outlines[int(k)]
+        polys.append(shapely.Polygon(np.c_[c * v[:, 0] - s * v[:, 1], s * v[:, 0] + c * v[:, 1]] + p))
+    return np.array(polys, dtype=object)
+
+
+def pair_overlaps(polygons: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+    """Overlap area (m,) m^2 of the exact outlines of each contacting pair (m, 2).
+
+    A stand-in for the pair's normal force: the engine exposes the pairs in contact and each
+    grain's net force (`Solver.contact_pairs`, `Solver.contact_forces`), not a force per pair;
+    its normal law is a spring on the nodes' penetration, so a pair's force grows with how far
+    the outlines overlap. Zero for a pair in contact within the engine's tolerance only.
+    """
+    import shapely
+
+    if len(pairs) == 0:
+        return np.zeros(0)
+    return shapely.area(shapely.intersection(polygons[pairs[:, 0]], polygons[pairs[:, 1]]))
+
+
 def metric_label(name: str) -> str:
     """A metric's display name with its unit: ``kinetic_energy`` -> ``kinetic energy (J/m)``."""
     key = _entity_name(name)
@@ -215,7 +264,10 @@ class Recorder:
     ``path``: output file (parent folders are created); ``stride``: `log_frame` records every
     ``stride``-th call (the first call always; ``force=True`` records regardless, e.g. the final
     state); ``metrics``: names that get a time-series view in the default layout (others are still
-    recorded); ``application_id``: rerun's application id. Usable as a context manager.
+    recorded); ``application_id``: rerun's application id; ``physics_layers``: with the pairs in
+    contact given to `log_frame`, draw the contact network, grains coloured by their number of
+    contacts and the rattlers (about 40 bytes a grain and a frame; False keeps only the poses).
+    Usable as a context manager.
     """
 
     def __init__(
@@ -225,6 +277,7 @@ class Recorder:
         stride: int = 1,
         metrics: Sequence[str] = DEFAULT_METRICS,
         application_id: str = "warpgrain",
+        physics_layers: bool = True,
     ) -> None:
         import uuid
 
@@ -235,6 +288,8 @@ class Recorder:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.stride = int(stride)
+        self.physics_layers = bool(physics_layers)
+        self._outlines: list[np.ndarray] = []
         self.metrics = tuple(_entity_name(m) for m in metrics)
         self.frames = 0
         """Frames recorded so far."""
@@ -280,6 +335,9 @@ class Recorder:
         self._type_of_grain = tog
         self._members = [np.flatnonzero(tog == k) for k in range(len(outlines))]
         self._reach = np.array([float(np.max(np.hypot(*v.T))) for v in outlines])[tog]
+        self._outlines = outlines
+        if self.physics_layers:
+            self._log_physics_scene(tog)
         for name in self.metrics:
             self._rec.log(f"metrics/{name}", rr.SeriesLines(names=metric_label(name)), static=True)
         self._rec.log("packing", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
@@ -308,6 +366,75 @@ class Recorder:
                 "packing/box", rr.LineStrips3D([walls], radii=0.1, colors=[20, 20, 20]), static=True
             )
             self._box, self._box_origin = (w, h), (x0, y0)
+
+    def _log_physics_scene(self, tog: np.ndarray) -> None:
+        """What the physics layers share across frames (static): legend, labels, marker sizes."""
+        rr = self._rr
+        legend = [
+            rr.AnnotationInfo(id=c, label=f"{c}{'+' * (c == MAX_CLASS_CONTACTS)} contacts", color=col)
+            for c, col in enumerate(COORDINATION_COLOURS)
+        ]
+        self._rec.log("packing/coordination", rr.AnnotationContext(legend), static=True)
+        reach = self._reach if self._reach is not None else np.ones(len(tog))
+        self._rec.log(
+            "packing/coordination",
+            rr.Points3D.from_fields(
+                radii=0.3 * reach,
+                labels=[f"grain {i}, type {int(k)}" for i, k in enumerate(tog)],
+                show_labels=False,
+            ),
+            static=True,
+        )
+
+    def _log_physics(self, pos: np.ndarray, ang: np.ndarray, pairs: np.ndarray, label: bool) -> None:
+        """Contact network, coordination colours and rattlers of one frame; ``label``: name each
+        contact and its overlap for hovering (text is most of a frame's bytes: the final one only)."""
+        rr = self._rr
+        if self._type_of_grain is None or self._reach is None:
+            raise RuntimeError("call log_scene before log_frame")
+        n = len(pos)
+        pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+        degree = np.bincount(pairs.ravel(), minlength=n)
+        lift = np.full((n, 1), 2e-3 * float(self._reach.mean()), dtype=np.float32)
+        centres = np.hstack([pos.astype(np.float32), lift])
+        self._rec.log(
+            "packing/coordination",
+            rr.Points3D.from_fields(
+                positions=centres, class_ids=np.minimum(degree, MAX_CLASS_CONTACTS).astype(np.uint16)
+            ),
+        )
+        rattlers = np.flatnonzero(degree < 2)
+        self._rec.log(
+            "packing/rattlers",
+            rr.Points3D(
+                centres[rattlers],
+                radii=0.6 * self._reach[rattlers],
+                colors=[COORDINATION_COLOURS[0]],
+                labels=[f"rattler: grain {i}, {degree[i]} contacts" for i in rattlers] if label else None,
+                show_labels=False if label else None,
+            ),
+        )
+        overlap = pair_overlaps(placed_polygons(self._outlines, self._type_of_grain, pos, ang), pairs)
+        top = float(overlap.max()) if len(overlap) and overlap.max() > 0 else 1.0
+        share = np.sqrt(overlap / top)  # by sqrt: the small forces stay visible beside the large
+        width = float(self._reach.mean()) * (0.03 + 0.12 * share)
+        from matplotlib import colormaps
+
+        colours = (colormaps["inferno"](0.15 + 0.7 * share)[:, :3] * 255).astype(np.uint8)
+        self._rec.log(
+            "packing/contacts",
+            rr.LineStrips3D(
+                centres[pairs] + np.float32(1e-3),  # (m, 2, 3): above the fill, under the markers
+                radii=width.astype(np.float32),
+                colors=colours,
+                labels=[
+                    f"grains {i}-{j}: overlap {a:.3g} m^2" for (i, j), a in zip(pairs, overlap, strict=True)
+                ]
+                if label
+                else None,
+                show_labels=False if label else None,
+            ),
+        )
 
     def view_bounds(self) -> tuple[np.ndarray, np.ndarray] | None:
         """Corners (2,) m the packing view frames: the last recorded pile and the RVE; the box
@@ -373,12 +500,16 @@ class Recorder:
         metrics: Mapping[str, float] | None = None,
         step: int | None = None,
         force: bool = False,
+        pairs: np.ndarray | None = None,
     ) -> bool:
         """Record the grains' poses and scalar metrics at simulated time ``t`` (s).
 
         ``positions`` (n, 2) m and ``angles`` (n,) rad per grain; ``metrics`` name -> value;
-        ``step`` the solver step (a second time line). Returns whether this call was recorded
-        (every ``stride``-th call, the first, or ``force``). Needs `log_scene` first.
+        ``step`` the solver step (a second time line); ``pairs`` (m, 2) int: grain pairs in
+        contact now (`Solver.contact_pairs`), drawn as the physics layers when those are on
+        (with a hover label per contact on ``force``d frames, such as the final state).
+        Returns whether this call was recorded (every ``stride``-th call, the first, or
+        ``force``). Needs `log_scene` first.
         """
         if self._type_of_grain is None:
             raise RuntimeError("call log_scene before log_frame")
@@ -406,6 +537,8 @@ class Recorder:
             self._rec.log(
                 f"packing/grains/type_{k}", rr.InstancePoses3D(translations=trans, quaternions=quat[idx])
             )
+        if pairs is not None and self.physics_layers:
+            self._log_physics(pos, ang, pairs, label=force)
         for name, value in (metrics or {}).items():
             rows = self._metric_rows.setdefault(_entity_name(name), [])
             rows.append((float(t), None if step is None else int(step), float(value)))

@@ -110,6 +110,7 @@ def run_pluviation(
     t_max: float = DEFAULT_T_MAX,
     rve_diameter: float | None = None,
     record_interval: float = DEFAULT_RECORD_INTERVAL,
+    record_layers: bool = True,
     counts: Sequence[int] | None = None,
     dtype: str = "float32",
     dt: float | None = None,
@@ -127,7 +128,9 @@ def run_pluviation(
     ``device``: a Warp device ("cpu", "cuda"); ``box``: a `warpgrain.sim.Box` or (width, height)
     m (default: sized for ``n`` by `warpgrain.measure.scene.plan_scene` from ``scene_ref``, the
     paper's 108 x 402 m at 900 grains); ``record_path``: write a .rrd there (a frame every
-    ``record_interval`` s of simulated time, the final state always); ``progress``: tqdm bar over
+    ``record_interval`` s of simulated time, the final state always); ``record_layers``: draw the
+    contact network, coordination and rattlers in it (False: poses and metrics only, a smaller
+    file); ``progress``: tqdm bar over
     simulated time on stderr; ``t_max``: s of simulated time at most; ``rve_diameter``: m (default
     sized with the box); ``keep_packing``: also return the final ``positions`` (n, 2), ``angles``
     (n,), ``pairs`` (m, 2) and ``type_of_grain`` (n,) as numpy arrays under ``"packing"`` (not
@@ -165,7 +168,7 @@ def run_pluviation(
     if record_path is not None:
         from warpgrain.record import Recorder
 
-        recorder = Recorder(record_path)
+        recorder = Recorder(record_path, physics_layers=record_layers)
         recorder.log_scene(mtypes, tog, box=_box_tuple(model.box), box_origin=_box_origin(model.box))
     bar = None
     if progress:
@@ -184,14 +187,15 @@ def run_pluviation(
             snap = st.numpy()
             # the engine's kinetic energy (its masses and inertias), the one definition of it
             ke = solver.energy(st)["kinetic"]
-            contacts = len(solver.contact_pairs(st))
+            pairs = solver.contact_pairs(st)
             recorder.log_frame(
                 t,
                 snap["positions"],
                 snap["angles"],
-                {"kinetic_energy": ke, "contacts": contacts},
+                {"kinetic_energy": ke, "contacts": len(pairs)},
                 step=step,
                 force=force,
+                pairs=pairs,
             )
         if bar is not None:
             bar.update(min(float(t), bar.total) - bar.n)
