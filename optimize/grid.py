@@ -93,7 +93,7 @@ def run_grid(
                 records.append(rec)
                 best = best_entry(history)
                 if recorder is not None:
-                    recorder.log_evaluation(entry["i"], entry, best)
+                    recorder.log_evaluation(entry["i"], entry, best, vertices=rec.get("vertices"))
                 if bar is not None:
                     bar.update(1)
                     if best is not None:

@@ -14,6 +14,10 @@ Entities:
   backgrounds); ``search/best`` (gold).
 - ``search/axes``: the bounds' frame with ticks and labels (``z3 ->``, ``z4 ^``, values), since a
   pixel-frame view has no axes of its own in S's units.
+- ``search/grains``: each decoded grain's outline drawn at its point (when the evaluator gave it).
+- ``evaluations`` (markdown): a row per evaluation with z, the value and a link to its packing
+  recording, relative to the search recording's folder; each valid point also carries its label
+  (``#i objective value``) and that path (``packing_recording``) for hovering.
 - ``objective/value`` and ``objective/best`` scalars: each evaluation's value and the best so far.
 - ``description`` (text). A default blueprint frames the search view on the bounds beside the
   objective plot, on the ``evaluation`` timeline.
@@ -87,7 +91,11 @@ class SearchRecorder:
         self.rec.save(self._tmp)
         self.valid_z: list[list[float]] = []
         self.valid_v: list[float] = []
+        self.valid_labels: list[str] = []
+        self.valid_links: list[str] = []
         self.invalid_z: list[list[float]] = []
+        self.grain_strips: list[np.ndarray] = []
+        self.table_rows: list[str] = []
         self._log_axes()
         self.rec.log(
             "description",
@@ -145,8 +153,9 @@ class SearchRecorder:
         )
         side = rrb.Vertical(
             rrb.TimeSeriesView(origin="/objective", name=f"{self.objective} per evaluation"),
+            rrb.TextDocumentView(origin="/evaluations", name="evaluations and their packings"),
             rrb.TextDocumentView(origin="/description", name="about"),
-            row_shares=[3, 1],
+            row_shares=[2, 2, 1],
         )
         self.rec.send_blueprint(
             rrb.Blueprint(
@@ -158,17 +167,64 @@ class SearchRecorder:
             make_default=True,
         )
 
-    def log_evaluation(self, i: int, entry: dict[str, Any], best: dict[str, Any] | None) -> None:
-        """Log evaluation ``i`` (a history entry with ``z``, ``valid``, ``value``) and the best so far."""
+    def packing_link(self, rrd: str | None) -> str:
+        """The path of a packing's recording relative to this recording's folder ("" for none), so
+        a run folder can be moved or shared and ``rerun search.rrd packings/X.rrd`` still works."""
+        if not rrd:
+            return ""
+        return os.path.relpath(os.path.abspath(rrd), os.path.dirname(os.path.abspath(self.path)))
+
+    def grain_strip(self, z: list[float], vertices: Any) -> np.ndarray:
+        """The decoded grain's outline (V, 2) m drawn at z's pixel, closed, a few pixels across;
+        y negated since the view's y runs down (else every grain would be shown mirrored)."""
+        v = np.asarray(vertices, dtype=np.float64)
+        v = v - v.mean(axis=0)
+        size = 0.045 * self.image_res / max(float(np.max(np.hypot(*v.T))), 1e-12)
+        centre = np.array(self.to_pixels(z))
+        strip = centre + size * np.c_[v[:, 0], -v[:, 1]]
+        return np.vstack([strip, strip[:1]])
+
+    def log_evaluation(
+        self,
+        i: int,
+        entry: dict[str, Any],
+        best: dict[str, Any] | None,
+        vertices: Any = None,
+    ) -> None:
+        """Log evaluation ``i`` (a history entry with ``z``, ``valid``, ``value`` and ``rrd``, the
+        packing's recording) and the best so far; ``vertices`` (V, 2): the decoded grain, drawn at
+        the point."""
         rr = self.rr
         self.rec.set_time("evaluation", sequence=i)
         z = [float(entry["z"][0]), float(entry["z"][1])]
+        link = self.packing_link(entry.get("rrd"))
         if entry.get("valid") and entry.get("value") is not None:
+            value = float(entry["value"])
             self.valid_z.append(z)
-            self.valid_v.append(float(entry["value"]))
-            self.rec.log("objective/value", rr.Scalars([float(entry["value"])]))
+            self.valid_v.append(value)
+            self.valid_labels.append(f"#{i} {self.objective} {value:.4g}")
+            self.valid_links.append(link)
+            self.rec.log("objective/value", rr.Scalars([value]))
+            shown = f"{value:.4g}"
         else:
             self.invalid_z.append(z)
+            shown = "invalid: " + str(entry.get("reason") or "")[:60]
+        packing = f"[{link}]({link})" if link else "-"
+        self.table_rows.append(f"| {i} | {z[0]:.3f} | {z[1]:.3f} | {shown} | {packing} |")
+        self.rec.log(
+            "evaluations",
+            rr.TextDocument(
+                f"| # | z3 | z4 | {self.objective} | packing recording |\n|---|---|---|---|---|\n"
+                + "\n".join(self.table_rows),
+                media_type=rr.MediaType.MARKDOWN,
+            ),
+        )
+        if vertices is not None and len(vertices) >= 3:
+            self.grain_strips.append(self.grain_strip(z, vertices))
+            self.rec.log(
+                "search/grains",
+                rr.LineStrips2D(self.grain_strips, colors=[(240, 240, 240)], radii=0.06, draw_order=18.0),
+            )
         dot = 0.025 * self.image_res
         if self.valid_z:
             v = np.array(self.valid_v)
@@ -178,8 +234,10 @@ class SearchRecorder:
                     [self.to_pixels(p) for p in self.valid_z],
                     colors=_colormap(v, float(v.min()), float(v.max())),
                     radii=dot,
+                    labels=self.valid_labels,
                     draw_order=20.0,
                 ),
+                rr.AnyValues(packing_recording=self.valid_links),
             )
         if self.invalid_z:
             self.rec.log(

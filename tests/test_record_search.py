@@ -85,3 +85,27 @@ def test_blueprint_frames_the_search_on_the_evaluation_timeline(tmp_path) -> Non
 def test_axis_ticks_cover_the_bounds() -> None:
     assert axis_ticks(-4.0, 4.0).tolist() == [-4.0, -3.0, -2.0, -1.0, 0.0, 1.0, 2.0, 3.0, 4.0]
     assert axis_ticks(-1.0, 0.5).tolist() == pytest.approx([-1.0, -0.75, -0.5, -0.25, 0.0, 0.25, 0.5])
+
+
+def test_points_carry_value_link_and_grain(tmp_path) -> None:
+    run = tmp_path / "run"
+    path = str(run / "search.rrd")
+    rec = SearchRecorder(path, BOUNDS, "Z", image_res=RES)
+    packing = str(run / "packings" / "abc.rrd")  # absolute, as the evaluator writes it
+    ellipse = np.c_[2.0 * np.cos(np.linspace(0, 6.28, 30)), 1.0 * np.sin(np.linspace(0, 6.28, 30)) + 0.5]
+    entry = {"z": [1.0, 1.0], "valid": True, "value": 3.912, "rrd": packing}
+    rec.log_evaluation(0, entry, entry, vertices=ellipse)
+    rec.log_evaluation(1, {"z": [-2.0, 0.0], "valid": False, "reason": "bottleneck"}, entry)
+    rec.close()
+    (_, labels), = read_component(path, "search/points", "Points2D:labels", "evaluation")[-1:]
+    assert labels == ["#0 Z 3.912"]
+    (_, links), = read_component(path, "search/points", "packing_recording", "evaluation")[-1:]
+    assert links == ["packings/abc.rrd"]  # relative to the search recording's folder
+    (_, text), = read_component(path, "evaluations", "TextDocument:text", "evaluation")[-1:]
+    assert "[packings/abc.rrd](packings/abc.rrd)" in text[0] and "invalid: bottleneck" in text[0]
+    (_, strips), = read_component(path, "search/grains", "LineStrips2D:strips", "evaluation")[-1:]
+    outline = np.array(strips[0])
+    centre = np.array(rec.to_pixels([1.0, 1.0]))
+    assert np.allclose(outline.mean(axis=0), centre, atol=0.2)  # drawn at its point
+    width, height = np.ptp(outline, axis=0)
+    assert width > 1.5 * height  # the 2:1 ellipse keeps its shape, lying along z3
