@@ -9,9 +9,11 @@ the points; the image and every point then land at the same place by constructio
 Entities:
 - ``search/surrogate/mean``: the GP posterior mean over the bounds as a colour image (viridis,
   yellow = largest); ``search/surrogate/range`` (text) gives the colour scale.
-- ``search/points`` every valid point so far, coloured by objective value; ``search/invalid``
-  points whose decode failed (red); ``search/latest`` (magenta ring, visible on light and dark
-  backgrounds); ``search/best`` (gold).
+- ``search/points`` every valid point so far, coloured by objective value (darkened viridis, so
+  the labels stay readable) and labelled ``#i objective value``; ``search/invalid`` points whose
+  decode failed (red); ``search/latest`` (magenta ring, visible on light and dark backgrounds;
+  labelled ``#i`` only when invalid, a valid point has its own label); ``search/best`` (gold disc,
+  unlabelled: a label there sat on the best point's own and made both unreadable).
 - ``search/axes``: the bounds' frame with ticks and labels (``z3 ->``, ``z4 ^``, values), since a
   pixel-frame view has no axes of its own in S's units.
 - ``search/grains``: each decoded grain's outline drawn at its point (when the evaluator gave it).
@@ -20,7 +22,7 @@ Entities:
   (``#i objective value``) and that path (``packing_recording``) for hovering.
 - ``objective/value`` and ``objective/best`` scalars: each evaluation's value and the best so far.
 - ``description`` (text). A default blueprint frames the search view on the bounds beside the
-  objective plot, on the ``evaluation`` timeline.
+  objective plot, on the ``evaluation`` timeline (time panel collapsed to its time bar).
 """
 
 from __future__ import annotations
@@ -39,6 +41,10 @@ DEFAULT_IMAGE_RES = 48
 LATEST_COLOUR = (200, 0, 160)
 """Magenta: stands out on viridis, on the light and on the dark background (white did not)."""
 BEST_COLOUR = (255, 190, 0)
+POINT_SHADE = 0.6
+"""Points are coloured by value in viridis darkened by this factor: rerun draws a point's label in
+the point's colour on a light box (light theme), where the bright values, the ones that matter,
+were yellow on grey and unreadable (seen in the web viewer, docs/review_search.png)."""
 INVALID_COLOUR = (220, 40, 40)
 AXES_COLOUR = (110, 110, 110)
 
@@ -101,8 +107,9 @@ class SearchRecorder:
             "description",
             rr.TextDocument(
                 f"Search over S = (0, -4, z3, z4, 0, ...): objective {objective}. The search view "
-                "draws z3 to the right and z4 up, over the GP posterior mean (yellow = largest); "
-                "hover a point for its value.",
+                "draws z3 to the right and z4 up, over the GP posterior mean (yellow = largest). "
+                "Gold disc: the best point so far; magenta ring: the latest; red: invalid decodes; "
+                "white: each point's decoded grain. Hover a point for its value and packing.",
             ),
             static=True,
         )
@@ -160,7 +167,7 @@ class SearchRecorder:
         self.rec.send_blueprint(
             rrb.Blueprint(
                 rrb.Horizontal(search, side, column_shares=[3, 2]),
-                rrb.TimePanel(timeline="evaluation"),
+                rrb.TimePanel(timeline="evaluation", state="collapsed"),
                 collapse_panels=True,
             ),
             make_active=True,
@@ -232,7 +239,7 @@ class SearchRecorder:
                 "search/points",
                 rr.Points2D(
                     [self.to_pixels(p) for p in self.valid_z],
-                    colors=_colormap(v, float(v.min()), float(v.max())),
+                    colors=(POINT_SHADE * _colormap(v, float(v.min()), float(v.max()))).astype(np.uint8),
                     radii=dot,
                     labels=self.valid_labels,
                     draw_order=20.0,
@@ -249,13 +256,15 @@ class SearchRecorder:
                     draw_order=20.0,
                 ),
             )
+        valid = bool(entry.get("valid")) and entry.get("value") is not None
         self.rec.log(
             "search/latest",
-            rr.Points2D(
-                [self.to_pixels(z)],
+            rr.Points2D.from_fields(
+                clear_unset=True,  # an earlier invalid point's label must not stay on a valid one
+                positions=[self.to_pixels(z)],
                 radii=2.0 * dot,
                 colors=[LATEST_COLOUR],
-                labels=[f"#{i}"],
+                labels=None if valid else [f"#{i}"],
                 draw_order=15.0,
             ),
         )
@@ -267,7 +276,6 @@ class SearchRecorder:
                     [self.to_pixels(best["z"])],
                     radii=2.5 * dot,
                     colors=[BEST_COLOUR],
-                    labels=[f"best {best['value']:.4g}"],
                     draw_order=10.0,
                 ),
             )

@@ -7,6 +7,7 @@ import pytest
 import shapely
 
 from warpgrain.record import (
+    VIEW_ASPECT,
     Recorder,
     camera_view_rect,
     read_blueprint,
@@ -152,10 +153,12 @@ def test_packing_view_frames_the_final_pile_not_the_box(tmp_path) -> None:
     target = view["properties"]["EyeControls3D:look_target"]
     assert eye[:2] == pytest.approx(target[:2]) and eye[2] > 0  # straight down on the plane
     assert view["properties"]["EyeControls3D:eye_up"] == [0.0, 1.0, 0.0]  # world y up on screen
-    seen_lo, seen_hi = camera_view_rect(eye)  # a square view; a wider one shows more
+    seen_lo, seen_hi = camera_view_rect(eye, VIEW_ASPECT)  # the default layout's view; wider shows more
     assert np.all(seen_lo <= lo) and np.all(seen_hi >= hi)  # the whole pile is in view
     assert seen_hi[1] - seen_lo[1] < 0.2 * 402.0  # ... and fills it: far less than the box height
-    assert seen_hi[0] - seen_lo[0] < 1.3 * (hi - lo).max()
+    # A wide pile (62 x 6 m here) is framed by its width in the view's shape, not as if it were square.
+    assert seen_hi[0] - seen_lo[0] < 1.15 * (hi - lo)[0]
+    assert camera_view_rect(eye)[1][0] - camera_view_rect(eye)[0][0] < seen_hi[0] - seen_lo[0]
 
 
 def test_blueprint_has_summary_and_whole_pour_metrics_on_sim_time(tmp_path) -> None:

@@ -109,3 +109,17 @@ def test_points_carry_value_link_and_grain(tmp_path) -> None:
     assert np.allclose(outline.mean(axis=0), centre, atol=0.2)  # drawn at its point
     width, height = np.ptp(outline, axis=0)
     assert width > 1.5 * height  # the 2:1 ellipse keeps its shape, lying along z3
+
+
+def test_best_and_latest_do_not_cover_the_points_labels(tmp_path) -> None:
+    path = str(tmp_path / "search.rrd")
+    rec = SearchRecorder(path, BOUNDS, "phi", image_res=RES)
+    good = {"i": 0, "z": [1.0, 1.0], "valid": True, "value": 0.8}
+    rec.log_evaluation(0, good, good)
+    rec.log_evaluation(1, {"z": [-2.0, 0.0], "valid": False, "reason": "bottleneck"}, good)
+    rec.log_evaluation(2, {"z": [2.0, -1.0], "valid": True, "value": 0.7}, good)
+    rec.close()
+    assert not read_component(path, "search/best", "Points2D:labels", "evaluation")  # the point says it
+    latest = dict(read_component(path, "search/latest", "Points2D:labels", "evaluation"))
+    assert latest[1] == ["#1"]  # an invalid point has no label of its own
+    assert latest[2] == []  # ... and is cleared, not left on the next, valid, one

@@ -31,7 +31,8 @@ The wall-clock ``log_time`` time line is switched off, so a file depends only on
 The default blueprint is sent on `Recorder.close`, when the pile is known: the packing view looks
 straight down (world y up) on the last recorded pile and the RVE (`camera_for`; not the whole
 box, of which a settled pile fills a few per cent), beside the summary and one time-series view
-per metric over the whole pour; the time panel opens on ``sim_time``.
+per metric over the whole pour; the time panel opens on ``sim_time``, collapsed to its time bar
+(the views get its room). The eye frames the pile for the view's shape in that layout (`VIEW_ASPECT`).
 
 This module takes plain arrays: it does not import the simulator (data flows sim -> record).
 """
@@ -71,8 +72,14 @@ EYE_FOV_Y = float(np.radians(55.0))
 """Vertical field of view of rerun's 3D eye (``Eye::DEFAULT_FOV_Y`` in re_view_spatial, 55 degrees):
 the eye height that frames the pile follows from it."""
 
-FRAME_MARGIN = 1.15
-"""The packing view opens on the pile plus this much room (15 %) around it."""
+FRAME_MARGIN = 1.1
+"""The packing view opens on the pile plus this much room (10 %) around it."""
+
+VIEW_ASPECT = 1.25
+"""Width / height of the packing view in the default layout on a 16:9 window (1.3 at 1600 x 900
+with the time panel collapsed, as `benchmarks/review_screenshots.py` takes it), a little under:
+the eye frames the pile for this shape, so a wide pile is not framed by its width as if the view
+were square (which left a 100-grain pile a third of the view). A narrower view cuts the sides."""
 
 CHUNK_BYTES = 1 << 20
 """Rows of one entity are merged into chunks of about this size (1 MiB, rerun's own default target)."""
@@ -219,14 +226,15 @@ def pile_bounds(
 
 
 def camera_for(
-    lo: Sequence[float], hi: Sequence[float], margin: float = FRAME_MARGIN
+    lo: Sequence[float], hi: Sequence[float], margin: float = FRAME_MARGIN, aspect: float = VIEW_ASPECT
 ) -> dict[str, list[float]]:
     """The 3D eye that looks straight down (y up on screen) on the rectangle [lo, hi] m of the
-    z = 0 plane and frames it, with ``margin``, in a square view: ``{"position", "look_target",
-    "eye_up"}``. A wider view only shows more on the sides."""
+    z = 0 plane and frames it, with ``margin``, in a view ``aspect`` = width / height: ``{"position",
+    "look_target", "eye_up"}``. A wider view only shows more on the sides, a narrower one less."""
     lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
     centre = 0.5 * (lo + hi)
-    half = 0.5 * margin * float(np.max(hi - lo))
+    width, height = hi - lo
+    half = 0.5 * margin * max(float(height), float(width) / float(aspect))
     height = half / np.tan(0.5 * EYE_FOV_Y)
     return {
         "position": [float(centre[0]), float(centre[1]), float(height)],
@@ -465,7 +473,9 @@ class Recorder:
         side += plots
         layout = rrb.Horizontal(packing, rrb.Vertical(*side), column_shares=[3, 2]) if side else packing
         self._rec.send_blueprint(
-            rrb.Blueprint(layout, rrb.TimePanel(timeline="sim_time"), collapse_panels=True),
+            rrb.Blueprint(
+                layout, rrb.TimePanel(timeline="sim_time", state="collapsed"), collapse_panels=True
+            ),
             make_active=True,
             make_default=True,
         )
