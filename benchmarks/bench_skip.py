@@ -98,8 +98,8 @@ def settle(n: int, mat, seed: int = 0, t_max: float = 60.0) -> dict[str, Any]:
 
 def packing_numbers(model, solver, state) -> dict[str, float]:
     """phi (Voronoi, in the RVE) and Z of a state."""
+    from warpgrain.experiment.run import model_walls
     from warpgrain.measure.packing import measure_packing
-    from warpgrain.measure.run import model_walls
 
     snap = state.numpy()
     pairs = np.asarray(solver.contact_pairs(state), dtype=np.int64).reshape(-1, 2)
@@ -217,8 +217,8 @@ def row_types(args, cache) -> dict[str, Any]:
 
 
 def row_record(args, cache) -> dict[str, Any]:
+    from warpgrain.experiment.run import model_walls, run_pluviation
     from warpgrain.measure.packing import measure_packing
-    from warpgrain.measure.run import model_walls, run_pluviation
     from warpgrain.sim import Solver
     from warpgrain.sim.scenes import pluviation
 

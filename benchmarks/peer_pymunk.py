@@ -853,8 +853,8 @@ def measure(
     box's walls, as `run_pluviation` calls it. ``pairs`` (m, 2): the contacts for Z (default:
     warpgrain's detection at these poses). Adds ``Z_gap``: Z with `gap_pairs` (``gap`` m), the same
     rule for every engine; ``n_contact_pairs`` and ``n_gap_pairs`` count pairs over all grains."""
+    from warpgrain.experiment.run import model_walls
     from warpgrain.measure.packing import coordination, in_circle, measure_packing
-    from warpgrain.measure.run import model_walls
 
     model = scene.model
     if pairs is None:

@@ -23,7 +23,9 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from speed_vs_error import _code_version, machine, scene_grain, write_json_atomic  # noqa: E402
+from speed_vs_error import _code_version, machine, scene_grain  # noqa: E402
+
+from warpgrain.paths import write_json_atomic  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> dict:

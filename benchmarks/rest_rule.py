@@ -27,7 +27,9 @@ from typing import Any
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
-from speed_vs_error import SCENES, _code_version, machine, scene_grain, write_json_atomic  # noqa: E402
+from speed_vs_error import SCENES, _code_version, machine, scene_grain  # noqa: E402
+
+from warpgrain.paths import write_json_atomic  # noqa: E402
 
 RESULTS = HERE / "results" / "rest_rule"
 EXTRA_TIME = 5.0

@@ -52,8 +52,7 @@ from typing import Any
 
 import numpy as np
 
-from warpgrain.measure.run import write_json_atomic
-from warpgrain.paths import atomic_path, save_figure, write_text_atomic
+from warpgrain.paths import atomic_path, save_figure, write_json_atomic, write_text_atomic
 
 HERE = Path(__file__).resolve().parent
 DEFAULT_RESULTS = HERE / "results" / "speed_vs_error"
@@ -175,8 +174,8 @@ def run_one(task: dict[str, Any]) -> dict[str, Any]:
     """Pour and measure one (scene, setting, seed); returns the JSON-ready record."""
     import warp as wp
 
+    from warpgrain.experiment.run import model_walls
     from warpgrain.measure.packing import measure_packing
-    from warpgrain.measure.run import model_walls
     from warpgrain.sim import Solver
     from warpgrain.sim.scenes import pluviation
 

@@ -51,10 +51,9 @@ stand-in: `python -m optimize --stand-in --budget 15` timed 2026-12-18 at 96414b
 
 
 def _presets() -> tuple[str, ...]:
-    try:
-        from warpgrain.sim.presets import PRESETS
-    except ImportError:
-        return ("paper", "fast")
+    """The preset names `warpgrain.sim.presets.get_preset` knows (no list of its own here)."""
+    from warpgrain.sim.presets import PRESETS
+
     return tuple(PRESETS)
 
 

@@ -30,8 +30,8 @@ import numpy as np
 
 from optimize.space import subspace_point
 from warpgrain.errors import UserError
-from warpgrain.measure.scene import MIN_BOX_WIDTH as MIN_BOX_WIDTH  # re-exported: narrowest box, m
-from warpgrain.measure.scene import VAE_SCENE, size_scene
+from warpgrain.experiment.scene import MIN_BOX_WIDTH as MIN_BOX_WIDTH  # re-exported: narrowest box, m
+from warpgrain.experiment.scene import VAE_SCENE, size_scene
 
 OBJECTIVES = ("phi", "Z", "mix")
 """Names accepted by ``--objective``."""
@@ -138,7 +138,7 @@ VAE_RVE_DIAMETER = VAE_SCENE.rve_diameter
 def scene_for(n: int) -> tuple[tuple[float, float], float]:
     """Box (width, height) m and RVE diameter m for a pour of ``n`` grains.
 
-    The shared sizing law of every pour (`warpgrain.measure.scene.size_scene`) from the paper's
+    The shared sizing law of every pour (`warpgrain.experiment.scene.size_scene`) from the paper's
     VAE scene: at n = 1800 a 64 m x 402 m box and a 50 m RVE; fewer grains get the same scene
     narrowed by sqrt(n / 1800) (width and RVE; the height stays, the top is open), so the settled
     pile keeps the paper's depth-to-width ratio and the RVE stays inside the bulk instead of
@@ -192,7 +192,7 @@ class PackingEvaluator:
 
     def __call__(self, z: np.ndarray, record_path: str | None = None) -> dict[str, Any]:
         grain = decode_point(z, self.vae_path)  # ShapeError for a broken decode
-        from warpgrain.measure.run import run_pluviation
+        from warpgrain.experiment.run import run_pluviation
         from warpgrain.sim import Box
 
         # Without overrides the run layer sizes the scene by the same law (`scene_for`), so box and

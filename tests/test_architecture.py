@@ -22,14 +22,11 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 DOC = ROOT / "docs" / "architecture.md"
 
-# Imports that break the rule today (importer file, imported unit). Keep in step with the
-# document's "Known breaks of the rule" list (checked below); fix by moving the import, then
-# delete the entry.
-KNOWN_BREAKS = {
-    ("warpgrain/measure/run.py", "record"),
-    ("warpgrain/measure/studies.py", "plots"),
-    ("optimize/grid.py", "plots"),
-}
+# Imports that break the rule today (importer file, imported unit): none. Keep in step with the
+# document's list of known breaks (checked below); fix one by moving the import, then delete the
+# entry. (The three of issue 17, measure/run.py -> record, measure/studies.py -> plots and
+# optimize/grid.py -> plots, went with the experiment layer: docs/architecture.md.)
+KNOWN_BREAKS: set[tuple[str, str]] = set()
 
 
 def _section(title: str) -> str:
@@ -247,8 +244,14 @@ def test_the_rule_as_read_from_the_document() -> None:
     assert _allowed("sim") == {"shape"}
     for upper in ("vae", "measure", "sweep", "optimize", "record", "plots", "cli"):
         assert upper not in _allowed("sim") and upper not in _allowed("shape")
-    assert not {"sweep", "optimize", "vae", "record", "plots", "cli"} & _allowed("measure")
-    assert "measure" in _allowed("sweep") and "sweep" in _allowed("optimize")
+    assert _allowed("measure") == {"shape"}  # pure functions of a packing: no engine, no experiment
+    assert not {"sim", "clone", "vae", "record", "plots", "experiment"} & _allowed("measure")
+    # the renderers know nothing of the layers that call them
+    assert _allowed("record") == frozenset() and "vae" in _allowed("plots")
+    assert not {"sim", "measure", "experiment", "sweep", "optimize"} & _allowed("plots")
+    assert {"measure", "sim", "record", "plots"} <= _allowed("experiment")
+    assert not {"sweep", "optimize", "cli"} & _allowed("experiment")
+    assert {"experiment", "measure"} <= _allowed("sweep") and "sweep" in _allowed("optimize")
     assert set(order) - {"cli"} <= _allowed("cli")
     # a fabricated break is caught
     _edges()[("warpgrain/sim/model.py", "measure")] = ["(fabricated)"]

@@ -12,8 +12,7 @@ import numpy as np
 import pytest
 
 from optimize.results import write_json
-from warpgrain.measure.run import write_json_atomic
-from warpgrain.paths import save_figure, write_text_atomic
+from warpgrain.paths import save_figure, write_json_atomic, write_text_atomic
 
 ROOT = Path(__file__).resolve().parents[1]
 

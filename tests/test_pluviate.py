@@ -11,10 +11,11 @@ import numpy as np
 import pytest
 
 from warpgrain.errors import UserError
-from warpgrain.measure.inputs import load_shapes, parse_floats
-from warpgrain.measure.run import summarize_repeats, write_json_atomic
+from warpgrain.experiment.inputs import load_shapes, parse_floats
+from warpgrain.experiment.run import summarize_repeats
+from warpgrain.experiment.studies import ellipse, ellipse_outputs, rve_outputs
 from warpgrain.measure.rve import rve_diameters
-from warpgrain.measure.studies import ellipse, ellipse_outputs, rve_outputs
+from warpgrain.paths import write_json_atomic
 from warpgrain.record import read_recording
 from warpgrain.shape import write_polygon_csv
 
@@ -229,7 +230,7 @@ def test_pluviate_end_to_end(shape_csv, tmp_path) -> None:
 
 @pytest.fixture(scope="module")
 def small_pile():
-    from warpgrain.measure.run import run_pluviation
+    from warpgrain.experiment.run import run_pluviation
     from warpgrain.sim import Box
 
     kw = dict(box=Box(20.0, 60.0), rve_diameter=10.0, t_max=20.0, keep_packing=True)

@@ -28,7 +28,7 @@ from warpgrain.clone.library import (
     verify_library,
 )
 from warpgrain.errors import UserError
-from warpgrain.measure.inputs import shapes_from_library
+from warpgrain.experiment.inputs import shapes_from_library
 
 
 def _foreign_sqlite(path: Path, journal_mode: str = "delete") -> None:

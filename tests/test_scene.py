@@ -17,10 +17,10 @@ import pytest
 
 from optimize.objective import scene_for
 from warpgrain.errors import UserError
+from warpgrain.experiment.run import MIN_SHRUNK_RVE_DIAMETERS, rve_warning, shrunk_rve_diameter
+from warpgrain.experiment.scene import MIN_BOX_WIDTH, RCA_SCENE, VAE_SCENE, plan_scene, size_scene
 from warpgrain.measure import box_walls, measure_packing
 from warpgrain.measure.packing import free_surface, largest_inside_diameter, rve_center, rve_fit
-from warpgrain.measure.run import MIN_SHRUNK_RVE_DIAMETERS, rve_warning, shrunk_rve_diameter
-from warpgrain.measure.scene import MIN_BOX_WIDTH, RCA_SCENE, VAE_SCENE, plan_scene, size_scene
 from warpgrain.shape import Grain
 
 R = float(np.sqrt(6.0 / np.pi))  # disk of area 6 m^2, as the paper's grains
@@ -164,7 +164,7 @@ def test_plan_scene_overrides_and_refusals() -> None:
         plan_scene(30, box=(-1.0, 60.0))
     with pytest.raises(UserError, match="narrower than the gas state's 6 m grid"):
         plan_scene(30, box=(5.0, 5.0))
-    from warpgrain.measure.scene import GAS_GRID_SPACING
+    from warpgrain.experiment.scene import GAS_GRID_SPACING
     from warpgrain.sim.scenes import PAPER_SPACING
 
     assert GAS_GRID_SPACING == PAPER_SPACING

@@ -17,7 +17,7 @@ import typer.core
 
 from warpgrain import __version__
 from warpgrain.errors import UserError
-from warpgrain.paths import check_output_dir, check_output_file
+from warpgrain.paths import check_output_dir, check_output_file, write_json_atomic
 
 
 class _PlainHelp:
@@ -343,7 +343,7 @@ def plot_gallery_cmd(
 def _parse_box(box: str | None) -> tuple[float, float] | None:
     if box is None:
         return None
-    from warpgrain.measure.inputs import parse_floats
+    from warpgrain.experiment.inputs import parse_floats
 
     w, h = parse_floats(box, 2, "--box")
     if not (w > 0 and h > 0):
@@ -407,9 +407,9 @@ def pluviate(
     # 10b9904/e70bbb2); 900 paper: benchmarks/results/speed_vs_error/summary.md (426-1556 CPU s).
     import math
 
-    from warpgrain.measure.inputs import load_shapes
-    from warpgrain.measure.run import check_t_max, run_repeats, write_json_atomic
-    from warpgrain.measure.scene import plan_scene
+    from warpgrain.experiment.inputs import load_shapes
+    from warpgrain.experiment.run import check_t_max, run_repeats
+    from warpgrain.experiment.scene import plan_scene
 
     check_output_dir(out)  # first: a folder it cannot write would waste the whole pour
     if n < 1:
@@ -488,8 +488,8 @@ def study_rve_cmd(
     # Run times: 10 x the 7-26 CPU-min of a 900-grain paper pour
     # (benchmarks/results/speed_vs_error/summary.md); fast: data/studies/rve/runs/run_0*.json,
     # wall_s 249-314 s per pour.
-    from warpgrain.measure.inputs import load_shapes
-    from warpgrain.measure.studies import study_rve
+    from warpgrain.experiment.inputs import load_shapes
+    from warpgrain.experiment.studies import study_rve
     from warpgrain.sim import get_preset
 
     check_output_dir(out)
@@ -544,8 +544,8 @@ def study_ellipses_cmd(
     # Run times: 40 x 7-26 CPU-min (benchmarks/results/speed_vs_error/summary.md); fast: the 23
     # pours of data/studies/ellipses/ellipses_runs.csv, wall_s 116-3583 s, 4.3 h in all; the small
     # case: 33 CPU s, 47 s wall (measured 2026-12-18 at 96414bf on the loaded box).
-    from warpgrain.measure.inputs import parse_floats
-    from warpgrain.measure.studies import study_ellipses
+    from warpgrain.experiment.inputs import parse_floats
+    from warpgrain.experiment.studies import study_ellipses
     from warpgrain.sim import get_preset
 
     check_output_dir(out)
@@ -826,7 +826,7 @@ def sweep_rca(
     # (2026-12-18); per pour 7-26 CPU-min paper (benchmarks/results/speed_vs_error/summary.md) and
     # 1.5-2.5 CPU-min fast (benchmarks/results/pour_plan.jsonl); the small case on the shipped
     # library: 32 CPU s, 40 s wall (measured 2026-12-18 at 96414bf on the loaded box).
-    from warpgrain.measure.scene import plan_scene
+    from warpgrain.experiment.scene import plan_scene
     from warpgrain.sweep.rca import RCASweep, run_rca_sweep
 
     # Checked before any work (a non-positive RVE, or one as wide as the box, is refused). The box

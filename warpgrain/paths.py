@@ -5,8 +5,8 @@ first, so a path it could never write (an existing folder where a file goes, a f
 goes, a missing or read-only parent such as ``/proc``) is refused with one `UserError` line before
 a pour or GA run is spent on it. `atomic_path` then writes the file under a temporary name in the
 same folder and renames it into place, removing the temporary file if anything fails: every file
-warpgrain writes goes through it (`write_text_atomic` for text, `save_figure` for matplotlib
-figures), so a reader never meets a
+warpgrain writes goes through it (`write_text_atomic` for text, `write_json_atomic` for JSON,
+`save_figure` for matplotlib figures), so a reader never meets a
 half-written file and a failed write leaves the old one as it was.
 
 A leaf module (standard library and `warpgrain.errors` only): every layer may use it.
@@ -93,6 +93,24 @@ def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
     with atomic_path(p) as tmp:
         tmp.write_text(text)
     return p
+
+
+def write_json_atomic(path: str | os.PathLike, obj: Any) -> Path:
+    """Write ``obj`` as JSON (indent 2) to ``path`` through `write_text_atomic`: never half-written,
+    missing parent folders created. numpy scalars and arrays are written as numbers and lists; any
+    other object JSON cannot hold raises `TypeError` before the file is touched. Returns ``path``
+    as a `Path`."""
+    import json
+
+    return write_text_atomic(path, json.dumps(obj, indent=2, default=_json_default) + "\n")
+
+
+def _json_default(o: Any) -> Any:
+    # numpy's scalars (np.generic) and arrays, recognised without importing numpy in this leaf:
+    # ``.tolist()`` gives a scalar's Python value (as ``.item()``) and an array's nested lists.
+    if type(o).__module__.partition(".")[0] == "numpy" and hasattr(o, "tolist"):
+        return o.tolist()
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
 def save_figure(fig: Any, path: str | os.PathLike, **savefig_kwargs: Any) -> Path:

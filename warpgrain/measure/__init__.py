@@ -1,10 +1,11 @@
-"""Packing measurement: phi (Voronoi of surface points, as the paper) and Z (force contacts, with
-rattlers and a geometric cross-check) in an RVE circle checked to lie inside the packing, the
-RVE-size study, the scene-sizing law (`warpgrain.measure.scene`), and `run_pluviation` (engine +
-measurement + recording in one call).
+"""Packing measurement: pure functions of a packing, no engine.
 
-The measurement functions take plain numpy arrays and know nothing of the simulator; only
-`warpgrain.measure.run` and `warpgrain.measure.studies` drive it (imported lazily).
+phi (Voronoi of surface points, as the paper, with a clipping cross-check), Z (force contacts,
+with rattlers and a geometric cross-check) in an RVE circle checked to lie inside the packing
+(`warpgrain.measure.packing`), and the RVE-size study's functions (`warpgrain.measure.rve`). They
+take plain numpy arrays (grain shapes, positions, angles, contact pairs, wall lines) and know
+nothing of the simulator. Pouring and measuring a packing, the studies and the scene sizing are
+the experiment layer, `warpgrain.experiment`.
 """
 
 from warpgrain.measure.packing import (
@@ -59,7 +60,6 @@ __all__ = [
     "phi_voronoi",
     "placed_outlines",
     "rattler_mask",
-    "run_pluviation",
     "rve_center",
     "rve_fit",
     "rve_diameters",
@@ -70,10 +70,3 @@ __all__ = [
     "z_fluctuation",
 ]
 
-
-def __getattr__(name: str):  # lazy: importing the engine (warp) only when a run is asked for
-    if name == "run_pluviation":
-        from warpgrain.measure.run import run_pluviation
-
-        return run_pluviation
-    raise AttributeError(name)

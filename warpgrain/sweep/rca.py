@@ -232,13 +232,13 @@ def plan_tasks(records: Iterable[Any], spec: RCASweep) -> tuple[list[Task], list
 def rca_task(payload: dict) -> dict:
     """One pluviation of a grid point's grains (runs in a worker): the record to store.
 
-    The record is `warpgrain.measure.run.run_pluviation`'s result (phi, Z, n_in_rve, steps,
+    The record is `warpgrain.experiment.run.run_pluviation`'s result (phi, Z, n_in_rve, steps,
     wall_s, at_rest, ...; no file paths) plus ``R_target``/``C_target``/``A_target``, ``point``,
     ``repeat``, ``realisations`` (indices used), ``n_shapes``, the shapes' mean achieved ``R``,
     ``C``, ``A``, and ``sweep`` (the sweep hash).
     """
     from warpgrain.clone.library import record_to_grain
-    from warpgrain.measure.run import run_pluviation
+    from warpgrain.experiment.run import run_pluviation
     from warpgrain.sim import Box
 
     records = payload["records"]

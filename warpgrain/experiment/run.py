@@ -1,13 +1,13 @@
 """One pluviation, measured: the reusable core of `warpgrain pluviate`, the sweeps and the optimizer.
 
-    from warpgrain.measure.run import run_pluviation, run_repeats
+    from warpgrain.experiment.run import run_pluviation, run_repeats
     result = run_pluviation([grain], n=900, preset="paper", seed=0)        # -> dict (JSON-ready)
     result = run_repeats([grain], n=900, preset="paper", seed=0, repeats=5) # the paper's average
 
 A run builds the paper's gas state (`warpgrain.sim.scenes.pluviation`), lets it fall until the
 solver says it is at rest (or ``t_max`` runs out), and measures phi and Z in the RVE circle
-(`warpgrain.measure.packing.measure_packing`, walls taken from the model). With ``record_path`` it
-writes a rerun recording of the pour (`warpgrain.record.Recorder`).
+(`warpgrain.measure.packing.measure_packing`, walls taken from the model by `model_walls`). With
+``record_path`` it writes a rerun recording of the pour (`warpgrain.record.Recorder`).
 
 Result keys (``run_pluviation``): every field of `warpgrain.measure.packing.PackingMeasurement`
 (``phi`` (Voronoi, the paper's), ``phi_clipped`` (cross-check), ``Z`` (force contacts, all RVE
@@ -17,14 +17,14 @@ polygon gaps), ``n_grains``, ``n_in_rve``, ``n_phi``, ``n_open``, ``rattlers``,
 ``pairs_engine_only`` / ``pairs_geometric_only``, ``rve_center``, ``rve_diameter``, ``rve_inside``,
 ``rve_miss_m``, ``rve_margin_m``, ``rve_limit``, ``surface_height_m``), then ``gap_tol_source``
 ("engine": the solver's ``contact_tolerance``; "fallback": `default_gap_tol`), ``rve_sizing`` (see
-`warpgrain.measure.scene.SIZINGS`), ``rve_diameter_planned``, ``scene`` (the reference scene of the
+`warpgrain.experiment.scene.SIZINGS`), ``rve_diameter_planned``, ``scene`` (the reference scene of the
 sizing law), ``max_speed`` / ``p99_speed`` (m/s, fastest boundary point of a grain: the largest and
 the 99th percentile over grains), ``kinetic_energy`` (J/m, final), ``steps``, ``sim_time_s``,
 ``wall_s``, ``dt``, ``steps_per_s``, ``at_rest``, ``stop_reason``, ``preset``, ``seed``,
 ``device``, ``n_types``, ``box``, and ``record`` (path or None). A blow-up raises
 `warpgrain.sim.SimulationUnstable`; it never returns numbers.
 
-The scene (box and RVE) is sized by the number of grains (`warpgrain.measure.scene`) unless the
+The scene (box and RVE) is sized by the number of grains (`warpgrain.experiment.scene`) unless the
 caller gives it. A measurement whose RVE circle leaves the settled packing (above the free surface,
 through a wall) is never silent: when the RVE was sized by the law, it is shrunk about the same
 centre to the largest circle inside the packing (``rve_sizing`` "shrunk"); when the caller gave the
@@ -34,20 +34,22 @@ kept, ``rve_inside`` is false and one ``warning:`` line on stderr says by how mu
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import os
 import sys
 import time
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from warpgrain.errors import UserError
+from warpgrain.experiment.scene import RCA_SCENE, SceneRef, plan_scene
 from warpgrain.measure.packing import Wall, largest_inside_diameter, measure_packing
-from warpgrain.measure.scene import RCA_SCENE, SceneRef, plan_scene
 from warpgrain.shape.grain import Grain
+
+if TYPE_CHECKING:  # the engine is imported only when a pour is run
+    from warpgrain.sim.presets import Material
 
 DEFAULT_T_MAX = 60.0
 """Simulated seconds after which a pour that is not yet at rest is stopped (``at_rest`` False).
@@ -62,7 +64,8 @@ no sample of the packing, so the planned one is kept and flagged instead."""
 
 def model_walls(model: Any) -> list[Wall] | None:
     """The walls of a `warpgrain.sim.Model` as measurement wall lines ((point), (inward normal)) for
-    `warpgrain.measure.packing.measure_packing`, or None without walls."""
+    `warpgrain.measure.packing.measure_packing`, or None without walls: the one way from a model to
+    the walls its packing is measured against (`run_pluviation` and the benchmarks use it)."""
     walls = getattr(model, "walls", None)
     if not walls:
         return None
@@ -87,20 +90,20 @@ def _box_origin(box: Any) -> tuple[float, float]:
     return float(getattr(box, "x0", 0.0)), float(getattr(box, "y0", 0.0))
 
 
-def resolve_params(preset: str | Any) -> tuple[str, Any]:
-    """(preset name, material parameters) from a preset name or a material object."""
-    from warpgrain.sim import get_preset
+def _preset(preset: str | Material) -> tuple[str, Material]:
+    """(name for the result, material) of a preset name or a `Material`: the material from the one
+    resolver, `warpgrain.sim.presets.get_preset` (`UserError` for an unknown name); the name as the
+    caller wrote it, or the material's own (``"custom"`` when it has none)."""
+    from warpgrain.sim.presets import get_preset
 
-    if isinstance(preset, str):
-        return preset, get_preset(preset)
-    name = getattr(preset, "name", None) or "custom"
-    return str(name), preset
+    params = get_preset(preset)
+    return (preset if isinstance(preset, str) else params.name or "custom"), params
 
 
 def run_pluviation(
     shapes: Sequence[Grain] | Grain,
     n: int,
-    preset: str | Any = "paper",
+    preset: str | Material = "paper",
     seed: int = 0,
     device: str = "cpu",
     box: Any = None,
@@ -123,10 +126,10 @@ def run_pluviation(
 
     ``shapes``: one `Grain` or several (the grains' shapes, used as given: scale them first, e.g.
     ``grain.scaled_to_area(6.0)``); ``counts``: grains of each shape (default: as equal as the
-    engine makes them); ``preset``: "paper" (Table 3), "fast", or a material object (e.g.
-    ``dataclasses.replace(get_preset("paper"), mu=0.0)``); ``seed``: the gas state's seed;
+    engine makes them); ``preset``: "paper" (Table 3), "fast", or a `Material` (e.g.
+    ``get_preset("paper").replace(mu=0.0)``); ``seed``: the gas state's seed;
     ``device``: a Warp device ("cpu", "cuda"); ``box``: a `warpgrain.sim.Box` or (width, height)
-    m (default: sized for ``n`` by `warpgrain.measure.scene.plan_scene` from ``scene_ref``, the
+    m (default: sized for ``n`` by `warpgrain.experiment.scene.plan_scene` from ``scene_ref``, the
     paper's 108 x 402 m at 900 grains); ``record_path``: write a .rrd there (a frame every
     ``record_interval`` s of simulated time, the final state always); ``record_layers``: draw the
     contact network, coordination and rattlers in it (False: poses and metrics only, a smaller
@@ -151,7 +154,7 @@ def run_pluviation(
     box_wh = None if box is None else (_box_tuple(box) if hasattr(box, "width") else tuple(box))
     size = plan_scene(int(n), box_wh, rve_diameter, scene_ref)  # refuses a bad RVE before the pour
     rve_planned = size.rve_diameter
-    name, params = resolve_params(preset)
+    name, params = _preset(preset)
     kwargs: dict[str, Any] = {"seed": int(seed), "params": params, "device": device, "dtype": dtype}
     # A Box the caller made is passed on as is (it may carry more than width and height).
     kwargs["box"] = box if hasattr(box, "width") else Box(*size.box)
@@ -386,7 +389,7 @@ def summarize_repeats(runs: Sequence[dict[str, Any]]) -> dict[str, Any]:
 def run_repeats(
     shapes: Sequence[Grain] | Grain,
     n: int,
-    preset: str | Any = "paper",
+    preset: str | Material = "paper",
     seed: int = 0,
     repeats: int = 5,
     device: str = "cpu",
@@ -409,7 +412,7 @@ def run_repeats(
         raise UserError(f"--repeats must be at least 1, got {repeats}")
     if int(n) < 1:
         raise UserError(f"--n must be at least 1 grain, got {n}")
-    name, _ = resolve_params(preset)  # fail early on an unknown preset
+    name, _ = _preset(preset)  # fail early on an unknown preset
     check_t_max(kwargs.get("t_max", DEFAULT_T_MAX))
     box_wh = None if box is None else (_box_tuple(box) if hasattr(box, "width") else tuple(box))
     plan_scene(int(n), box_wh, kwargs.get("rve_diameter"), kwargs.get("scene_ref", RCA_SCENE))
@@ -485,29 +488,3 @@ def _progress(it: Any, enabled: bool, total: int | None = None) -> Any:
     from tqdm import tqdm
 
     return tqdm(it, total=total, unit="run", desc="repeats")
-
-
-def material_with(preset: str, **changes: Any) -> Any:
-    """A preset's material with some fields changed, e.g. ``material_with("paper", mu=0.0)``."""
-    from warpgrain.sim import get_preset
-
-    params = get_preset(preset)
-    return dataclasses.replace(params, **changes)
-
-
-def write_json_atomic(path: str | os.PathLike, obj: Any) -> None:
-    """Write ``obj`` as JSON to ``path`` (numpy scalars and arrays as numbers and lists; missing
-    parent folders created) through `warpgrain.paths.atomic_path`: never half-written."""
-    import json
-
-    from warpgrain.paths import write_text_atomic
-
-    write_text_atomic(path, json.dumps(obj, indent=2, default=_json_default) + "\n")
-
-
-def _json_default(o: Any) -> Any:
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")

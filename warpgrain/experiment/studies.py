@@ -23,10 +23,10 @@ from typing import Any
 import numpy as np
 
 from warpgrain.errors import UserError
-from warpgrain.measure.run import check_t_max, material_with, run_pluviation, write_json_atomic
+from warpgrain.experiment.run import check_t_max, run_pluviation
+from warpgrain.experiment.scene import plan_scene
 from warpgrain.measure.rve import rve_diameters, z_against_diameter, z_fluctuation
-from warpgrain.measure.scene import plan_scene
-from warpgrain.paths import atomic_path
+from warpgrain.paths import atomic_path, write_json_atomic
 from warpgrain.shape.grain import Grain
 
 PAPER_ELLIPSE_A = (1.0, 0.9, 0.8, 0.7, 0.6, 0.5, 0.4, 0.3)
@@ -105,7 +105,7 @@ def study_rve(
     Writes OUT/runs/run_NN.npz (final positions, angles, contact pairs, types) and .json (the
     run's result), OUT/rve.csv (run, D_m, n_in_circle, Z, fluctuation) and OUT/rve.png. Pour k
     uses seed + k. Returns a summary dict (settings, files, the mean fluctuation for D >= 50 m).
-    ``box`` None: sized for ``n`` (`warpgrain.measure.scene`; the paper's 108 x 402 m at 900).
+    ``box`` None: sized for ``n`` (`warpgrain.experiment.scene`; the paper's 108 x 402 m at 900).
     """
     out = Path(out)
     if int(runs) < 1:
@@ -227,7 +227,7 @@ def study_ellipses(
 ) -> dict[str, Any]:
     """Fig. 8: frictionless (mu = 0) ellipses of area 6 m^2 for each aspect ratio, ``repeats``
     pours each (repeat i uses seed + i, the same seeds for every A). ``box`` and ``rve_diameter``
-    None: sized for ``n`` (`warpgrain.measure.scene`; the paper's 108 x 402 m and 50 m at 900).
+    None: sized for ``n`` (`warpgrain.experiment.scene`; the paper's 108 x 402 m and 50 m at 900).
 
     Writes OUT/runs/A0.70_r0.json ..., OUT/ellipses_runs.csv (one row per pour),
     OUT/ellipses.csv (A, phi_mean, phi_std, phi_clipped_mean, Z_mean, Z_std, n_runs, all_at_rest)
@@ -254,7 +254,9 @@ def study_ellipses(
         "t_max": float(t_max),
     }
     _check_settings(out, settings)
-    params = material_with(preset, mu=0.0)
+    from warpgrain.sim.presets import get_preset
+
+    params = get_preset(preset).replace(mu=0.0)
     # Repeat-major order: an interrupted study has every A at least once before any A twice.
     for r in range(int(repeats)):
         for a in aspects:
