@@ -170,3 +170,107 @@ def test_plan_scene_overrides_and_refusals() -> None:
     assert GAS_GRID_SPACING == PAPER_SPACING
     with pytest.raises(UserError, match="--n"):
         size_scene(0)
+
+
+# =============================================================================== the commands' scenes
+PHI_DENSE = 0.85
+"""A dense frictional pile: the paper preset's 900-grain pours pack at 0.76-0.85
+(benchmarks/results/speed_vs_error/runs/*__paper__s0.json). Denser is lower, so the expected pile
+height below is a lower bound for them. (Frictionless ellipses pack up to 0.907,
+data/studies/ellipses/ellipses.csv: there, at n of about 100, a sized circle can reach a fraction of
+a grain above the top centroids, and the run layer shrinks it, ``rve_sizing`` "shrunk".)"""
+
+
+def _pour_commands(tmp_path, n: int) -> dict[str, list[str]]:
+    from test_sweep_rca import write_library
+
+    from warpgrain.experiment.studies import ellipse
+    from warpgrain.shape import write_polygon_csv
+
+    shape = tmp_path / "grain.csv"
+    write_polygon_csv(str(shape), ellipse(0.7).vertices)
+    lib = write_library(tmp_path / f"lib{n}.sqlite")
+    quick = ["--n", str(n), "--preset", "fast", "--no-progress"]
+    return {
+        "pluviate": ["pluviate", "--shape", str(shape), *quick, "--no-record",
+                     "--out", str(tmp_path / f"p{n}")],
+        "study rve": ["study", "rve", "--shape", str(shape), "--runs", "1", *quick,
+                      "--out", str(tmp_path / f"r{n}")],
+        "study ellipses": ["study", "ellipses", "--A", "1.0", "--repeats", "1", *quick,
+                           "--out", str(tmp_path / f"e{n}")],
+        "sweep rca": ["sweep", "rca", "--library", str(lib), "--store", str(tmp_path / f"s{n}.sqlite"),
+                      "--realisations", "1", "--repeats", "1", "--R", "0.7", "--C", "1.0", "--A", "0.7",
+                      "--backend", "serial", *quick],
+    }
+
+
+@pytest.mark.parametrize("n", [100, 300, 900])
+def test_every_pouring_command_sizes_its_default_scene_so_the_rve_lies_in_the_pile(
+    n: int, tmp_path, monkeypatch, capsys
+) -> None:
+    """Issue 18 item 1: `pluviate`, `study rve`, `study ellipses` and `sweep rca` without --box and
+    --rve-diameter pour into the box of the sizing law, and its RVE circle, centred at the pile's
+    expected mid-height, stays half a grain diameter below the expected top of the pile,
+    n * grain area / (PHI_DENSE * box width), computed here from the grains each command pours.
+    The pour is stopped where the gas state would be built (no simulation)."""
+    from cli_helpers import run_cli
+
+    import warpgrain.experiment.run as run_layer
+    import warpgrain.sim.scenes as scenes
+
+    seen: dict = {}
+    planned = run_layer.plan_scene
+
+    def plan_spy(*args, **kwargs):
+        seen["scene"] = planned(*args, **kwargs)  # the run's last plan is the one it pours with
+        return seen["scene"]
+
+    def gas_state_stub(types, n_grains, **kwargs):
+        seen.update(types=list(types), n=n_grains, box=(kwargs["box"].width, kwargs["box"].height))
+        raise UserError("stopped before the pour (test)")
+
+    monkeypatch.setattr(run_layer, "plan_scene", plan_spy)
+    monkeypatch.setattr(scenes, "pluviation", gas_state_stub)
+    for name, args in _pour_commands(tmp_path, n).items():
+        seen.clear()
+        code, _, err = run_cli(monkeypatch, capsys, *args)
+        # (the sweep logs the stopped pour as a failure and then finds no rows to average)
+        assert code != 0 and "types" in seen, (name, code, err)
+        scene, types = seen["scene"], seen["types"]
+        assert seen["n"] == n and seen["box"] == scene.box, name
+        assert scene.sizing == ("paper" if n >= 900 else "narrowed"), name
+        assert (scene.box, scene.rve_diameter) == (size_scene(n).box, size_scene(n).rve_diameter), name
+        width, diameter = scene.box[0], scene.rve_diameter
+        grain_area = float(np.mean([g.area for g in types]))
+        assert grain_area == pytest.approx(6.0, rel=1e-6), name  # every command's default --area
+        height = n * grain_area / (PHI_DENSE * width)
+        d_grain = 2.0 * math.sqrt(grain_area / math.pi)
+        assert diameter / 2 <= height / 2 - d_grain / 2, (name, n, diameter, height)
+        assert diameter < width, name
+    # --box and --rve-diameter still win over the law.
+    seen.clear()
+    (tmp_path / "given").mkdir()
+    args = _pour_commands(tmp_path / "given", n)["sweep rca"]
+    run_cli(monkeypatch, capsys, *args, "--box", "108,402", "--rve-diameter", "50")
+    assert seen["box"] == (108.0, 402.0) and seen["scene"].rve_diameter == 50.0
+    assert seen["scene"].sizing == "given"
+
+
+def test_sweep_scene_is_the_law_and_keys_a_900_grain_sweep_as_before() -> None:
+    """`RCASweep` sizes its scene by n (the sweep's config hash holds the values used), so a
+    300-grain sweep is measured in a 62 m box under a 29 m circle instead of the 108 m box and 50 m
+    circle that left its pile; at 900 grains the law is the paper's scene, so the rows of sweeps
+    made with the old fixed defaults (108,402 and 50 m) are found again."""
+    from warpgrain.sweep.rca import RCASweep
+
+    for n in (100, 300, 900):
+        spec = RCASweep(library="x", n=n)
+        assert spec.scene() == plan_scene(n)
+        cfg = spec.sweep_config()
+        assert (tuple(cfg["box"]), cfg["rve_diameter"]) == (size_scene(n).box, size_scene(n).rve_diameter)
+    old_defaults = RCASweep(library="x", n=900, box=(108.0, 402.0), rve_diameter=50.0)
+    assert RCASweep(library="x", n=900).sweep_hash() == old_defaults.sweep_hash()
+    assert RCASweep(library="x", n=300).sweep_hash() != RCASweep(
+        library="x", n=300, box=(108.0, 402.0), rve_diameter=50.0).sweep_hash()
+    with pytest.raises(UserError, match="cannot fit"):
+        RCASweep(library="x", n=300, rve_diameter=70.0)  # wider than the sized 62 m box

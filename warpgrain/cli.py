@@ -797,8 +797,18 @@ def sweep_rca(
     seed: int = typer.Option(0, "--seed", help="Seed of the first repeat."),
     device: str = typer.Option("cpu", "--device", help="Warp device of each pour: cpu or cuda."),
     dtype: str = typer.Option("float32", "--dtype", help="float32 or float64."),
-    box: str = typer.Option("108,402", "--box", help="Box W,H in m (the paper: 108,402)."),
-    rve_diameter: float = typer.Option(50.0, "--rve-diameter", help="RVE circle diameter, m."),
+    box: str | None = typer.Option(
+        None,
+        "--box",
+        help="Box W,H in m (default: sized for --n, the paper's 108,402 at 900 grains and narrowed by "
+        "sqrt(n/900) below).",
+    ),
+    rve_diameter: float | None = typer.Option(
+        None,
+        "--rve-diameter",
+        help="RVE circle diameter, m (default: sized with the box, 50 at 900 grains; one that leaves "
+        "the settled pile is kept and flagged, so every grid point is measured alike).",
+    ),
     t_max: float = typer.Option(60.0, "--t-max", help="Stop a pour after this much simulated time, s."),
     R: str | None = typer.Option(None, "--R", help="Only these roundness targets, e.g. 0.3,0.7."),
     C: str | None = typer.Option(None, "--C", help="Only these convexity targets, e.g. 1.0,0.9."),
@@ -826,17 +836,14 @@ def sweep_rca(
     # (2026-12-18); per pour 7-26 CPU-min paper (benchmarks/results/speed_vs_error/summary.md) and
     # 1.5-2.5 CPU-min fast (benchmarks/results/pour_plan.jsonl); the small case on the shipped
     # library: 32 CPU s, 40 s wall (measured 2026-12-18 at 96414bf on the loaded box).
-    from warpgrain.experiment.scene import plan_scene
     from warpgrain.sweep.rca import RCASweep, run_rca_sweep
 
-    # Checked before any work (a non-positive RVE, or one as wide as the box, is refused). The box
-    # and RVE stay as given: `RCASweep`'s defaults (108,402 and 50 m at any n) key the stores, so
-    # sizing them by n here would split a sweep between its Python and command-line runs.
-    scene = plan_scene(n, _sweep_floats(box, "--box", 2) or None, rve_diameter)
+    # The scene is sized for --n as every pour is (`RCASweep.scene`, the same defaults as the
+    # Python API, so both key a store alike); a bad box or RVE is refused here, before any work.
     spec = RCASweep(
         library=str(library), realisations=realisations, min_realisations=min_realisations,
         repeats=repeats, n=n, preset=preset, seed=seed, device=device, dtype=dtype,
-        box=scene.box, rve_diameter=scene.rve_diameter, t_max=t_max,
+        box=_sweep_floats(box, "--box", 2) or None, rve_diameter=rve_diameter, t_max=t_max,
         R=_sweep_floats(R, "--R"), C=_sweep_floats(C, "--C"), A=_sweep_floats(A, "--A"),
     )
     spec.material()  # an unknown preset fails here, before any work

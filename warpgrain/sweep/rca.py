@@ -9,8 +9,12 @@ phi and Z in the RVE. Each pluviation is one task and one store row, keyed by
 
 where the config hash covers everything else that decides the result (material parameters of the
 preset, n, box, RVE diameter, dtype, device kind, t_max, grain area, the grains' control points,
-`RECORD_SCHEMA`). Rerunning the same sweep therefore runs only what is missing; changing any of
-those (say ``n``) starts a new set of rows in the same store without touching the old ones.
+`RECORD_SCHEMA`). The box and RVE are the pour's scene as `warpgrain.experiment.scene.plan_scene`
+sizes it for ``n`` (the paper's 108 x 402 m and 50 m at 900 grains, narrowed by sqrt(n / 900)
+below, as every pour of `warpgrain pluviate` and the optimiser), unless the sweep gives them; the
+hash holds the values used, so a 900-grain sweep keys its rows as before the sizing law.
+Rerunning the same sweep therefore runs only what is missing; changing any of those (say ``n``)
+starts a new set of rows in the same store without touching the old ones.
 Rows of one sweep share ``record["sweep"]``, the hash of the configuration without the grains;
 `aggregate` averages the repeats of one sweep per grid point for the maps.
 
@@ -33,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from warpgrain.errors import UserError
+from warpgrain.experiment.scene import SceneSize, plan_scene
 from warpgrain.sweep.executor import Task, make_executor, run_tasks
 from warpgrain.sweep.store import ResultKey, ResultStore, canonical_json, config_hash
 
@@ -75,8 +80,11 @@ class RCASweep:
         seed: seed of the first repeat.
         device: Warp device ("cpu", "cuda", "cuda:1"); results differ slightly between kinds.
         dtype: "float32" or "float64".
-        box: (width, height), m: the paper's 108 x 402.
-        rve_diameter: m (DESIGN: 50 m).
+        box: (width, height), m; None (the default): sized for ``n`` by `plan_scene` (the
+            paper's 108 x 402 at 900 grains, narrowed by sqrt(n / 900) below).
+        rve_diameter: m; None (the default): sized with the box (the paper's 50 at 900 grains).
+            A circle that leaves the settled pile is kept as planned and flagged (``rve_inside``
+            false), never shrunk, so every point of a map is measured with the same circle.
         area: grain area, m^2 (the paper's 6).
         t_max: s of simulated time after which a pour not yet at rest is stopped.
         R, C, A: keep only grid points with these target values (empty: all).
@@ -91,8 +99,8 @@ class RCASweep:
     seed: int = 0
     device: str = "cpu"
     dtype: str = "float32"
-    box: tuple[float, float] = (108.0, 402.0)
-    rve_diameter: float = 50.0
+    box: tuple[float, float] | None = None
+    rve_diameter: float | None = None
     area: float = 6.0
     t_max: float = 60.0
     R: tuple[float, ...] = field(default_factory=tuple)
@@ -110,10 +118,15 @@ class RCASweep:
             raise UserError(f"--dtype must be float32 or float64, got {self.dtype!r}")
         for name in ("rve_diameter", "area", "t_max"):
             v = getattr(self, name)
+            if name == "rve_diameter" and v is None:
+                continue
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise UserError(f"--{name.replace('_', '-')} must be a positive number, got {v!r}")
-        if len(self.box) != 2 or not all(math.isfinite(b) and b > 0 for b in self.box):
+        if self.box is not None and (
+            len(self.box) != 2 or not all(math.isfinite(b) and b > 0 for b in self.box)
+        ):
             raise UserError(f"--box must be two positive numbers (width height, m), got {self.box!r}")
+        self.scene()  # an RVE as wide as the box, a box narrower than the gas grid: refused here
         for axis in "RCA":
             for v in getattr(self, axis):
                 if not (math.isfinite(v) and 0 < v <= 1):
@@ -125,8 +138,14 @@ class RCASweep:
 
         return get_preset(self.preset).as_dict()
 
+    def scene(self) -> SceneSize:
+        """The box and RVE of every pour of this sweep: `plan_scene` of ``n`` with the given ``box``
+        and ``rve_diameter`` (the sizing law where they are None)."""
+        return plan_scene(self.n, self.box, self.rve_diameter)
+
     def sweep_config(self) -> dict:
         """Everything but the grains that determines a row's result (hashed into `sweep_hash`)."""
+        scene = self.scene()
         return {
             "sweep": "rca",
             "record_schema": RECORD_SCHEMA,
@@ -136,8 +155,8 @@ class RCASweep:
             "realisations": self.realisations,
             "preset": self.preset,
             "material": self.material(),
-            "box": [float(b) for b in self.box],
-            "rve_diameter": float(self.rve_diameter),
+            "box": [float(b) for b in scene.box],
+            "rve_diameter": float(scene.rve_diameter),
             "dtype": self.dtype,
             "device": _device_kind(self.device),
             "area": float(self.area),
@@ -219,7 +238,8 @@ def plan_tasks(records: Iterable[Any], spec: RCASweep) -> tuple[list[Task], list
                 "preset": spec.preset,
                 "device": spec.device,
                 "dtype": spec.dtype,
-                "box": list(spec.box),
+                # None: sized by the run layer for n, by the same law as `sweep_config`.
+                "box": list(spec.box) if spec.box is not None else None,
                 "rve_diameter": spec.rve_diameter,
                 "area": spec.area,
                 "t_max": spec.t_max,
@@ -249,11 +269,12 @@ def rca_task(payload: dict) -> dict:
         preset=payload["preset"],
         seed=payload["seed"],
         device=payload["device"],
-        box=Box(*payload["box"]),
+        box=Box(*payload["box"]) if payload["box"] is not None else None,
         progress=False,
         t_max=payload["t_max"],
         rve_diameter=payload["rve_diameter"],
         dtype=payload["dtype"],
+        fit_rve=False,  # every point measured in the planned circle (flagged if it leaves the pile)
     )
     record = {k: v for k, v in result.items() if k not in _DROP}
     record.update(task_metadata(payload))
