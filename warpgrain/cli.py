@@ -164,12 +164,11 @@ def describe(
     The polygon must be simple (no crossing), with at least 3 distinct finite vertices; sharp
     corners and bottlenecks are reported, not refused (a square is a fine thing to describe).
     """
-    from warpgrain.shape import Grain, read_polygon_csv
+    from warpgrain.shape import Grain
     from warpgrain.shape.descriptors import describe as describe_grain
-    from warpgrain.shape.validity import check_polygon
+    from warpgrain.shape.validity import read_outline
 
-    vertices = check_polygon(read_polygon_csv(str(poly)), bottleneck=False, sharp_corners=False)
-    print_json(describe_grain(Grain.from_polygon(vertices)))
+    print_json(describe_grain(Grain.from_polygon(read_outline(poly))))
 
 
 # =============================================================================== clone / library
@@ -705,6 +704,7 @@ def vae_decode(
 
     from warpgrain.shape.grain import write_polygon_csv
     from warpgrain.vae.latent import subspace_point
+    from warpgrain.vae.subspace import S_BOUND
 
     if out is not None:
         check_output_file(out)
@@ -722,6 +722,11 @@ def vae_decode(
         zl = subspace_point(z3, z4, vae.latent_dim)
     else:
         raise UserError("give --z3 and --z4 (a point of S) or --z v1,v2,...")
+    # the same box as the optimiser's --bounds: whitened codes beyond 4 standard deviations of the
+    # training set decode to grains the model never learned (they break into pieces)
+    if not np.all(np.isfinite(zl)) or np.any(np.abs(zl) > S_BOUND + 1e-12):
+        raise UserError(f"z_L must be finite with every component within [-{S_BOUND:g}, {S_BOUND:g}] "
+                        f"(the box of S the optimiser searches), got {[round(float(v), 3) for v in zl]}")
     grain = vae.decode(zl, m_per_px=m_per_px)
     if out is not None:
         write_polygon_csv(str(out), grain.vertices)
@@ -735,10 +740,12 @@ def vae_encode(
     weights: Path = _vae_weights_option(),
 ) -> None:
     """Print the whitened latent code z_L of a polygon as JSON."""
-    from warpgrain.shape import Grain, read_polygon_csv
+    from warpgrain.shape import Grain
+    from warpgrain.shape.validity import read_outline
 
+    vertices = read_outline(poly)  # before loading the model: a bad file is refused at once
     vae = _load_vae(weights)
-    zl = vae.encode(Grain.from_polygon(read_polygon_csv(str(poly))))[0]
+    zl = vae.encode(Grain.from_polygon(vertices))[0]
     print_json({"z_L": [float(v) for v in zl]})
 
 

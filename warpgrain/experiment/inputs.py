@@ -15,7 +15,8 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from warpgrain.errors import UserError
-from warpgrain.shape.grain import Grain, read_polygon_csv
+from warpgrain.shape.grain import Grain
+from warpgrain.shape.validity import read_outline
 
 DEFAULT_AREA = 6.0
 """Grain area m^2 that shapes are scaled to by default (the paper's (R, C, A) simulations)."""
@@ -48,7 +49,7 @@ def shapes_from_files(paths: Sequence[str | os.PathLike], area: float | None = D
     for p in paths:
         if not Path(p).is_file():
             raise UserError(f"shape file not found: {p} (give a polygon CSV with one x,y vertex per line)")
-        g = Grain.from_polygon(read_polygon_csv(str(p)), meta={"source": str(p)})
+        g = Grain.from_polygon(read_outline(p), meta={"source": str(p)})
         grains.append(g.scaled_to_area(area) if area is not None else g)
     return grains
 

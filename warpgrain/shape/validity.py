@@ -36,11 +36,19 @@ anyway (the convex hull needs it).
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 
 from warpgrain.shape.descriptors import CORNER_WINDOW, N_POINTS, SHARP_RATIO, describe_points
-from warpgrain.shape.grain import Grain, ShapeError, _check_vertices, polygon_area, resample_closed
+from warpgrain.shape.grain import (
+    Grain,
+    ShapeError,
+    _check_vertices,
+    polygon_area,
+    read_polygon_csv,
+    resample_closed,
+)
 
 BOTTLENECK_DISTANCE = 7.0
 """The paper's bottleneck distance, at grain area ``BOTTLENECK_AREA``."""
@@ -310,6 +318,13 @@ def check_polygon(
             )
     return v
 
+
+
+def read_outline(path: str | os.PathLike) -> np.ndarray:
+    """The vertices (V, 2) of a polygon CSV file, checked as every command that takes a grain
+    boundary from a user checks it (`check_polygon` without the bottleneck and sharp-corner tests:
+    a square is a fine grain): one message for one problem whichever command reads the file."""
+    return check_polygon(read_polygon_csv(str(path)), bottleneck=False, sharp_corners=False)
 
 def check_grain(grain: Grain, **options: object) -> None:
     """`check_polygon` on a grain's boundary (same options); raises `ShapeError` if it is unusable."""
