@@ -284,3 +284,26 @@ def test_gallery_draws_a_grain_per_converged_point_and_empty_boxes(full_build, t
     da = (mpimg.imread(a)[..., :3].mean(axis=2) < 0.3).sum()
     db = (mpimg.imread(b)[..., :3].mean(axis=2) < 0.3).sum()
     assert da > db  # one grain fewer, fewer dark pixels
+
+
+def test_build_says_its_total_work_first_and_an_eta_on_every_line(monkeypatch, capsys, tmp_path):
+    """Issue 18 item 2: a long job states its total work when it starts and its progress against
+    it; a resumed build counts what the file already holds."""
+    from cli_helpers import run_cli
+
+    out = tmp_path / "lib.sqlite"
+    argv = ["library", "build", "--out", str(out), "--points", "3,7", "--max-generations", "3",
+            "--workers", "1"]
+    code, _, err = run_cli(monkeypatch, capsys, *argv, "--realisations", "1")
+    assert code == 0, err
+    lines = err.strip().splitlines()
+    assert lines[0].startswith("library build: 0 of 2 grid rows (2 points x 1 realisations")
+    assert "2 to go" in lines[0]
+    progress = [ln for ln in lines[1:] if "] #" in ln]
+    assert len(progress) == 2
+    assert progress[0].split()[-3] == "1/2" and progress[1].split()[-3] == "2/2"
+    assert all(" ETA " in ln for ln in progress) and progress[-1].endswith("ETA 0:00:00")
+    code, _, err = run_cli(monkeypatch, capsys, *argv, "--realisations", "2")
+    assert code == 0, err
+    first = err.splitlines()[0]
+    assert first.startswith("library build: 2 of 4 grid rows") and "2 to go" in first

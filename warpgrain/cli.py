@@ -241,17 +241,45 @@ def library_build(
     require_at_least(probe, 0, "--probe", "0 = never skip")
     require_at_least(max_generations, 0, "--max-generations")
     params = CloneParams(max_generations=max_generations)
+    # The work, said before it starts: grains to converge (training) or grid rows to fill.
+    from warpgrain.clone.library import LibraryStore, grid_points
+
+    exists = out.is_file() and out.stat().st_size > 0
+    if training > 0:
+        goal = training
+        have = 0
+        if exists:
+            with LibraryStore(out) as store:
+                have = store.count("converged")
+        unit = "converged grains"
+    else:
+        selected = set(_parse_points(points) or range(len(grid_points())))
+        goal = len(selected) * realisations
+        have = 0
+        if exists:
+            with LibraryStore(out) as store:
+                have = sum(p in selected and r < realisations for p, r in store.statuses())
+        unit = f"grid rows ({len(selected)} points x {realisations} realisations, holes included)"
+    if not quiet:
+        typer.echo(f"library build: {have} of {goal} {unit} already in {out}; {max(goal - have, 0)} to go "
+                   "(about 0.7 CPU-s per converged grain on this box, more where targets fail; "
+                   "ETA on each line below)", err=True)
     t0 = _time.perf_counter()
     count = [0]
+    progressed = [0]
 
     def progress(row: dict) -> None:
         count[0] += 1
+        progressed[0] += (row["status"] == "converged") if training > 0 else 1
         if not quiet:
             tgt = f"({row['R_target']:.3f},{row['C_target']:.3f},{row['A_target']:.3f})"
+            elapsed = _time.perf_counter() - t0
+            left = max(goal - have - progressed[0], 0)
+            eta = f"ETA {_hms(elapsed / progressed[0] * left)}" if progressed[0] else "ETA ?"
             typer.echo(
-                f"[{_time.perf_counter() - t0:8.1f}s] #{count[0]} point {row['point']} r{row['realisation']} "
+                f"[{elapsed:8.1f}s] #{count[0]} point {row['point']} r{row['realisation']} "
                 f"{tgt} {row['status']} cost={row.get('cost') or 0:.2e} gen={row.get('generations')} "
-                f"{row.get('wall_s') or 0:.1f}s",
+                f"{row.get('wall_s') or 0:.1f}s  {have + progressed[0]}/{goal} {eta}",
                 err=True,
             )
 
@@ -278,6 +306,12 @@ def library_build(
                    f"describe() now: run `warpgrain library verify {out} --fix`, then this build again",
                    err=True)
     print_json(summary)
+
+
+def _hms(seconds: float) -> str:
+    """A duration as h:mm:ss."""
+    s = int(round(seconds))
+    return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}"
 
 
 def _parse_points(spec: str) -> list[int] | None:
