@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -157,6 +158,31 @@ def test_ellipse_study_outputs_from_stored_pours(tmp_path) -> None:
     assert (tmp_path / "ellipses.csv").read_text().startswith("A,phi_mean,phi_std")
     assert len((tmp_path / "ellipses_runs.csv").read_text().strip().splitlines()) == 7
     assert (tmp_path / "ellipses.png").stat().st_size > 10_000
+
+
+def test_ellipse_figure_marks_pours_that_never_came_to_rest(tmp_path, monkeypatch) -> None:
+    """Issue 18 item 6: a pour that ended at t_max is circled and named on the figure, and a study
+    whose pours all rested says nothing of the kind."""
+    import warpgrain.plots as plots
+
+    seen = []
+    monkeypatch.setattr(plots, "save_figure", lambda fig, out, **kw: seen.append(fig) or Path(out))
+    (tmp_path / "runs").mkdir()
+    for a, r, rested in ((1.0, 0, True), (1.0, 1, False), (0.5, 0, True), (0.5, 1, True)):
+        write_json_atomic(tmp_path / "runs" / f"A{a:.2f}_r{r}.json",
+                          {"A": a, "repeat": r, "seed": r, "phi": 0.88 + 0.01 * r, "phi_clipped": 0.88,
+                           "Z": 4.0, "n_in_rve": 300, "n_open": 0, "at_rest": rested, "steps": 10,
+                           "sim_time_s": 1.0, "wall_s": 1.0, "settings": {"n": 900, "preset": "fast"}})
+    ellipse_outputs(tmp_path)
+    ax = seen[-1].axes[0]
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert any(lbl.startswith("NOT at rest at t_max (1 pours)") for lbl in labels)
+    assert "1 pour(s) NOT at rest" in ax.get_title()
+    (tmp_path / "runs" / "A1.00_r1.json").unlink()
+    ellipse_outputs(tmp_path)
+    ax = seen[-1].axes[0]
+    assert not any("NOT at rest" in t.get_text() for t in ax.get_legend().get_texts())
+    assert "NOT at rest" not in ax.get_title()
 
 
 # =============================================================================== with the engine

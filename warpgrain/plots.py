@@ -238,11 +238,14 @@ def plot_ellipses(
     out: str | Path,
     runs: Sequence[tuple[float, float]] = (),
     title: str = "",
+    unsettled: Sequence[tuple[float, float]] = (),
 ) -> Path:
     """The paper's Fig. 8: packing fraction of frictionless ellipses against aspect ratio A.
 
     ``aspects``, ``phi_mean``, ``phi_std`` (k,): our means and standard deviations; ``runs``:
-    (A, phi) of each pour, drawn as dots. Beside them, the paper's reading as stated in its text
+    (A, phi) of each pour, drawn as dots; ``unsettled``: (A, phi) of the pours among them that did
+    not come to rest, circled in red and named in the legend and title (their phi is provisional).
+    Beside them, the paper's reading as stated in its text
     (Appendix 6.1), not digitised data: phi oscillates about 0.88 for 0.5 <= A <= 1, falls below
     A = 0.5, and identical frictionless circles crystallise just under the hexagonal 0.9069.
     Returns the PNG path.
@@ -262,6 +265,12 @@ def plot_ellipses(
     if runs:
         ra, rp = np.asarray(runs, dtype=float).T
         ax.plot(ra, rp, "o", ms=3, color="tab:blue", alpha=0.35, label="this work: each pour")
+    if unsettled:
+        ua, up = np.asarray(unsettled, dtype=float).T
+        ax.plot(ua, up, "o", ms=8, mfc="none", mec="tab:red", mew=1.2,
+                label=f"NOT at rest at t_max ({len(unsettled)} pours): provisional")
+        warning = f"{len(unsettled)} pour(s) NOT at rest: their phi is provisional"
+        title = f"{title}\n{warning}" if title else warning
     ax.errorbar(aspects, phi_mean, yerr=phi_std, fmt="s-", color="tab:blue", ms=5, capsize=3,
                 label="this work: mean +/- std")
     ax.set_xlabel("aspect ratio A")

@@ -353,6 +353,7 @@ def ellipse_outputs(out: str | os.PathLike) -> dict[str, Any]:
         out / "ellipses.png",
         runs=[(r["A"], r["phi"]) for r in runs],
         title=title,
+        unsettled=[(r["A"], r["phi"]) for r in runs if not r.get("at_rest", True)],
     )
     summary = {
         "settings": s,
