@@ -22,7 +22,9 @@ from __future__ import annotations
 import argparse
 import contextlib
 import hashlib
+import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -85,7 +87,9 @@ def serve(rrd: Path, log: Path):
     rerun = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
     cmd = [rerun, str(rrd), "--serve-web", "--web-viewer-port", str(web), "--port", str(grpc)]
     with log.open("w") as f:
-        proc = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT)
+        # Its own process group: the `rerun` on PATH is a Python wrapper that runs the viewer
+        # binary as a child, which outlived a terminate() sent to the wrapper alone.
+        proc = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT, start_new_session=True)
     try:
         deadline = time.monotonic() + 60
         while True:
@@ -99,11 +103,13 @@ def serve(rrd: Path, log: Path):
         data = urllib.parse.quote(f"rerun+http://127.0.0.1:{grpc}/proxy", safe="")
         yield f"http://127.0.0.1:{web}/?url={data}"
     finally:
-        proc.terminate()
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGTERM)
         try:
             proc.wait(timeout=10)
         except subprocess.TimeoutExpired:
-            proc.kill()
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(proc.pid, signal.SIGKILL)
 
 
 def screenshot(browser, url: str, png: Path, size: tuple[int, int], settle: float, timeout: float) -> float:
