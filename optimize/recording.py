@@ -137,12 +137,13 @@ class SearchRecorder:
         x_lo, y_mid = self.to_pixels([b[0, 0], 0.5 * (b[1, 0] + b[1, 1])])
         anchors += [[x_mid, y_lo + 7.0 * tick], [x_lo - 7.0 * tick, y_mid]]
         labels += ["z3 \u2192", "z4 \u2191"]
-        self.rec.log(
-            "search/axes",
-            rr.LineStrips2D(strips, colors=[AXES_COLOUR], radii=0.1, draw_order=5.0),
-            rr.Points2D(anchors, labels=labels, radii=0.01, colors=[AXES_COLOUR], draw_order=5.0),
-            static=True,
-        )
+        for space in ("search", "uncertainty"):
+            self.rec.log(
+                f"{space}/axes",
+                rr.LineStrips2D(strips, colors=[AXES_COLOUR], radii=0.1, draw_order=5.0),
+                rr.Points2D(anchors, labels=labels, radii=0.01, colors=[AXES_COLOUR], draw_order=5.0),
+                static=True,
+            )
 
     def visual_bounds(self) -> tuple[list[float], list[float]]:
         """x and y ranges (pixels) the search view opens on: the image and the axes' labels."""
@@ -158,9 +159,18 @@ class SearchRecorder:
             name=f"search over S (z3 right, z4 up): {self.objective}",
             visual_bounds=rrb.VisualBounds2D(x_range=x_range, y_range=y_range),
         )
+        uncertainty = rrb.Spatial2DView(
+            origin="/uncertainty",
+            name="surrogate uncertainty (posterior std; white dots: evaluated points)",
+            visual_bounds=rrb.VisualBounds2D(x_range=x_range, y_range=y_range),
+        )
         side = rrb.Vertical(
             rrb.TimeSeriesView(origin="/objective", name=f"{self.objective} per evaluation"),
-            rrb.TextDocumentView(origin="/evaluations", name="evaluations and their packings"),
+            rrb.Horizontal(
+                rrb.TextDocumentView(origin="/evaluations", name="evaluations and their packings"),
+                uncertainty,
+                column_shares=[3, 2],
+            ),
             rrb.TextDocumentView(origin="/description", name="about"),
             row_shares=[2, 2, 1],
         )
@@ -280,22 +290,32 @@ class SearchRecorder:
                 ),
             )
 
-    def log_surrogate(self, i: int, mean: np.ndarray) -> None:
+    def log_surrogate(self, i: int, mean: np.ndarray, std: np.ndarray | None = None) -> None:
         """Log the surrogate mean (res, res) float64 on the grid of `surrogate_grid` at step ``i``
-        (row j is z4_j, column k is z3_k; res must be ``image_res``)."""
+        (row j is z4_j, column k is z3_k; res must be ``image_res``), and its posterior standard
+        deviation ``std`` (same layout, objective units) if given, as a grey image in the
+        uncertainty view (black = certain, white = most uncertain) under the evaluated points."""
         rr = self.rr
-        mean = np.asarray(mean, dtype=np.float64)
-        if mean.shape != (self.image_res, self.image_res):
-            raise ValueError(f"surrogate image must be {self.image_res} x {self.image_res}, got {mean.shape}")
-        self.rec.set_time("evaluation", sequence=i)
         res = self.image_res
+        mean = np.asarray(mean, dtype=np.float64)
+        if mean.shape != (res, res) or (std is not None and np.shape(std) != (res, res)):
+            raise ValueError(f"surrogate images must be {res} x {res}, got {mean.shape}")
+        self.rec.set_time("evaluation", sequence=i)
         lo, hi = float(np.min(mean)), float(np.max(mean))
         # Row 0 of an image is its top: flip so z4 grows upwards.
         img = _colormap(mean[::-1].ravel(), lo, hi).reshape(res, res, 3)
         self.rec.log("search/surrogate/mean", rr.Image(img, draw_order=0.0))
-        self.rec.log(
-            "search/surrogate/range", rr.TextDocument(f"colour scale: {lo:.5g} (dark) to {hi:.5g} (yellow)")
-        )
+        scale = f"colour scale: {lo:.5g} (dark) to {hi:.5g} (yellow)"
+        if std is not None:
+            sd = np.asarray(std, dtype=np.float64)[::-1]
+            top = float(np.max(sd))
+            grey = np.round(255.0 * sd / top).astype(np.uint8) if top > 0 else np.zeros_like(sd, np.uint8)
+            self.rec.log("uncertainty/std", rr.Image(grey, color_model="L", draw_order=0.0))
+            pts = [self.to_pixels(z) for z in self.valid_z + self.invalid_z]
+            self.rec.log("uncertainty/points", rr.Points2D(pts, radii=0.8, colors=[(255, 255, 255)],
+                                                           draw_order=10.0))
+            scale += f"; posterior std 0 (black) to {top:.3g} (white)"
+        self.rec.log("search/surrogate/range", rr.TextDocument(scale))
 
     def to_pixels(self, z: Any, res: int | None = None) -> list[float]:
         """Position (x right, y down) in the search view of the point z = (z3, z4): the centre of

@@ -35,7 +35,7 @@ from optimize.recording import SearchRecorder, surrogate_grid
 from optimize.results import best_entry, history_entry, write_best_grain, write_json
 from optimize.space import S_BOUNDS, check_bounds, check_point
 from optimize.store import config_hash, open_store
-from optimize.surrogate import fit_surrogate, posterior_mean, propose
+from optimize.surrogate import fit_surrogate, posterior_mean, posterior_mean_std, propose
 from warpgrain.errors import UserError
 
 STATE_FILE = "search_state.json"
@@ -214,9 +214,7 @@ def run_search(
                 state.items = state.items[:start] + batch
                 state.save()
             if recorder is not None and model is not None:
-                recorder.log_surrogate(
-                    start, posterior_mean(model, image_grid).reshape(cfg.image_res, cfg.image_res)
-                )
+                _log_surrogate(recorder, start, model, image_grid, cfg.image_res)
             points = [check_point(np.array(b["z"]), bounds) for b in batch]
             results = runner.run(points)
             for (rec, cached), b in zip(results, batch, strict=True):
@@ -236,9 +234,7 @@ def run_search(
         # A last fit on everything: the surrogate's own best guess, and the final image.
         model = _fit(history, bounds, cfg.seed * 100_003 + len(history))
         if recorder is not None and model is not None:
-            recorder.log_surrogate(
-                len(history), posterior_mean(model, image_grid).reshape(cfg.image_res, cfg.image_res)
-            )
+            _log_surrogate(recorder, len(history), model, image_grid, cfg.image_res)
     except BaseException:
         if recorder is not None:
             recorder.abort()
@@ -279,6 +275,12 @@ def _fit(history: list[dict[str, Any]], bounds: np.ndarray, seed: int) -> Any:
             file=sys.stderr,
         )
         return None
+
+
+def _log_surrogate(recorder: SearchRecorder, i: int, model: Any, grid: np.ndarray, res: int) -> None:
+    """The surrogate's mean and uncertainty over the image grid, into the recording."""
+    mean, std = posterior_mean_std(model, grid)
+    recorder.log_surrogate(i, mean.reshape(res, res), std.reshape(res, res))
 
 
 def _gp_proposals(

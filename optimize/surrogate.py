@@ -52,9 +52,17 @@ def fit_surrogate(X: np.ndarray, Y: np.ndarray, bounds: np.ndarray, seed: int = 
 
 def posterior_mean(model: Any, points: np.ndarray) -> np.ndarray:
     """GP posterior mean (m,) float64 at points (m, 2) of S, in objective units."""
+    return posterior_mean_std(model, points)[0]
+
+
+def posterior_mean_std(model: Any, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """GP posterior mean and standard deviation (m,) float64 at points (m, 2) of S, in objective
+    units (the std of the latent function, without observation noise)."""
     with torch.no_grad():
         post = model.posterior(torch.as_tensor(np.asarray(points, dtype=np.float64), dtype=DTYPE))
-        return post.mean.reshape(-1).cpu().numpy().astype(np.float64)
+        mean = post.mean.reshape(-1).cpu().numpy().astype(np.float64)
+        std = post.variance.clamp_min(0.0).sqrt().reshape(-1).cpu().numpy().astype(np.float64)
+    return mean, std
 
 
 def propose(

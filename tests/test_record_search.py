@@ -73,8 +73,7 @@ def test_blueprint_frames_the_search_on_the_evaluation_timeline(tmp_path) -> Non
     path = str(tmp_path / "search.rrd")
     synthetic_search(path)
     bp = read_blueprint(path)
-    (view,) = [v for v in bp["views"] if v["class"] == "2D"]
-    assert view["origin"] == "/search"
+    (view,) = [v for v in bp["views"] if v["class"] == "2D" and v["origin"] == "/search"]
     bounds = view["properties"]["VisualBounds2D:range"]
     assert bounds["x_range"][0] < 0 < RES < bounds["x_range"][1]
     assert bounds["y_range"][0] < 0 < RES < bounds["y_range"][1]
@@ -123,3 +122,41 @@ def test_best_and_latest_do_not_cover_the_points_labels(tmp_path) -> None:
     latest = dict(read_component(path, "search/latest", "Points2D:labels", "evaluation"))
     assert latest[1] == ["#1"]  # an invalid point has no label of its own
     assert latest[2] == []  # ... and is cleared, not left on the next, valid, one
+
+
+def test_uncertainty_view_is_dark_where_the_surrogate_is_sure(tmp_path) -> None:
+    """The posterior std goes into its own view in the same pixel frame (z4 up): its darkest pixel
+    is where the std is smallest, and the evaluated points are drawn over it."""
+    path = str(tmp_path / "search.rrd")
+    grid = surrogate_grid(BOUNDS, RES)
+    sure = grid[PEAK[1] * RES + PEAK[0]]
+    std = (0.01 + np.hypot(*(grid - sure).T)).reshape(RES, RES)
+    rec = SearchRecorder(path, BOUNDS, "phi", image_res=RES)
+    for k, z in enumerate(([-3.0, 1.5], sure.tolist())):
+        entry = {"z": z, "valid": True, "value": 0.7 + 0.1 * k}
+        rec.log_evaluation(k, entry, entry)
+    rec.log_surrogate(2, np.zeros((RES, RES)), std)
+    rec.close()
+    (_, fmt), = read_component(path, "uncertainty/std", "Image:format", "evaluation")
+    (_, buf), = read_component(path, "uncertainty/std", "Image:buffer", "evaluation")
+    img = np.asarray(buf[0], dtype=np.uint8).reshape(fmt[0]["height"], fmt[0]["width"])
+    row, col = np.unravel_index(np.argmin(img), img.shape)
+    assert (row, col) == (RES - 1 - PEAK[1], PEAK[0]) and img.max() == 255
+    (_, pts), = read_component(path, "uncertainty/points", "Points2D:positions", "evaluation")[-1:]
+    assert len(pts) == 2
+    views = {v["origin"]: v for v in read_blueprint(path)["views"]}
+    assert "/uncertainty" in views and views["/uncertainty"]["class"] == "2D"
+
+
+def test_gp_std_is_smallest_at_the_evaluated_points() -> None:
+    """The law the uncertainty view shows: a GP fitted to points in one quadrant of S is surer at
+    them than in the opposite corner, far from every point."""
+    from optimize.surrogate import fit_surrogate, posterior_mean_std
+
+    rng = np.random.default_rng(3)
+    x = rng.uniform(0.5, 3.5, (8, 2))
+    bounds = np.array([[-4.0, 4.0], [-4.0, 4.0]])
+    model = fit_surrogate(x, np.sin(x[:, 0]) + 0.1 * x[:, 1], bounds, seed=0)
+    _, at = posterior_mean_std(model, x)
+    _, away = posterior_mean_std(model, rng.uniform(-4.0, -3.0, (5, 2)))
+    assert at.max() < 0.5 * away.min()
