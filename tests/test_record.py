@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import shapely
@@ -270,3 +272,23 @@ def test_physics_layers_switch_off(tmp_path) -> None:
     ents = read_recording(path)["entities"]
     assert "/packing/grains/type_0" in ents
     assert not {"/packing/contacts", "/packing/coordination", "/packing/rattlers"} & set(ents)
+
+
+def test_pluviate_no_layers_leaves_the_physics_layers_out(monkeypatch, capsys, tmp_path) -> None:
+    """The command-line switch of the heavy layers: the same tiny pour with and without them."""
+    from cli_helpers import run_cli
+
+    from warpgrain.record import read_recording
+
+    shape = Path(__file__).resolve().parents[1] / "data" / "examples" / "disk.csv"
+    entities = {}
+    for flag in ("--layers", "--no-layers"):
+        out = tmp_path / flag.strip("-")
+        code, _, err = run_cli(monkeypatch, capsys, "pluviate", "--shape", str(shape), "--n", "8", "--preset",
+                               "fast", "--t-max", "0.5", "--no-progress", flag, "--out", str(out))
+        assert code == 0, err
+        entities[flag] = set(read_recording(out / "packing.rrd")["entities"])
+    layers = {"/packing/contacts", "/packing/coordination", "/packing/rattlers"}
+    assert layers <= entities["--layers"]
+    assert not layers & entities["--no-layers"]
+    assert "/packing/grains/type_0" in entities["--no-layers"] and "/summary" in entities["--no-layers"]

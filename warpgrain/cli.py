@@ -406,6 +406,10 @@ def pluviate(
     workers: int = typer.Option(0, "--workers", help="Processes for repeats; 0 = one per core."),
     device: str = typer.Option("cpu", "--device", help="Warp device: cpu or cuda."),
     record: bool = typer.Option(True, "--record/--no-record", help="Write DIR/packing.rrd (rerun)."),
+    layers: bool = typer.Option(
+        True, "--layers/--no-layers",
+        help="Physics layers in the recording (contact network, coordination, rattlers; ~4 KB a frame).",
+    ),
     record_every: float = typer.Option(
         0.2, "--record-every", help="Simulated seconds between recorded frames."
     ),
@@ -467,7 +471,7 @@ def pluviate(
         result = run_repeats(
             shapes, n, preset, seed, repeats, device, Box(*box_wh) if box_wh else None, record_path,
             progress, workers=workers or None, t_max=t_max, rve_diameter=rve_diameter,
-            record_interval=record_every,
+            record_interval=record_every, record_layers=layers,
         )
     except BaseException:
         # A run refused or stopped before writing anything must not leave an empty folder behind.
