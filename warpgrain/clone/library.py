@@ -66,6 +66,7 @@ from __future__ import annotations
 
 import json
 import math
+import multiprocessing
 import os
 import sqlite3
 import time
@@ -80,6 +81,7 @@ import numpy as np
 from warpgrain.clone.ga import CloneParams, clone, grain_from_control_points
 from warpgrain.errors import UserError
 from warpgrain.shape.grain import Grain, resample_closed
+from warpgrain.warp_runtime import init_warp
 
 FORMAT = "warpgrain-library"
 VERSION = 1
@@ -436,7 +438,10 @@ def _execute(
         return written
     pending: set[Future] = set()
     exhausted = False
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    # spawn, not fork (the default on Linux): the GA's shape kernels run in Warp, whose runtime
+    # does not survive a fork of a process that has started it (as the sweep executor warns).
+    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+                             initializer=init_warp) as pool:
         try:
             while True:
                 while (not exhausted and len(pending) < 2 * workers
