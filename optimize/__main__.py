@@ -288,6 +288,11 @@ def _report(result: dict[str, Any], out: str) -> None:
         f"{result['mode']}: {result['evaluations']} evaluations ({result['n_simulated']} run now, "
         f"{result['n_cached']} from the store, {result['n_invalid']} invalid) in {result['wall_s']:.0f} s"
     )
+    by_source = result.get("n_by_source")
+    if by_source and result["mode"] != "grid":
+        print(f"points: {by_source['sobol']} initial Sobol, {by_source['gp']} from the GP, "
+              f"{by_source['random']} space-filling fallbacks (the GP's proposal failed or repeated a "
+              "point already tried)")
     if best is None:
         print("no valid evaluation: every point decoded to a broken grain or failed")
     else:

@@ -389,6 +389,11 @@ def _write_result(
         "n_simulated": runner.n_simulated,
         "n_cached": runner.n_cached,
         "n_invalid": sum(1 for e in history if not e["valid"]),
+        # where each point came from: the initial Sobol design, the GP's acquisition, or a
+        # space-filling fallback where the acquisition failed or repeated a point already tried
+        "n_by_source": {
+            src: sum(1 for e in history if e.get("source") == src) for src in ("sobol", "gp", "random")
+        },
         "budget": cfg.budget,
         "batch": cfg.batch,
         "seed": cfg.seed,

@@ -47,6 +47,10 @@ def test_search_finds_the_known_optimum_of_a_test_function(tmp_path):
     # The GP took over after the Sobol start and its own best guess is near the optimum too.
     sources = [e["source"] for e in res["history"]]
     assert sources[:5] == ["sobol"] * 5 and sources.count("gp") >= 10
+    # result.json counts where the points came from, as the history says
+    assert res["n_by_source"] == {src: sources.count(src) for src in ("sobol", "gp", "random")}
+    assert sum(res["n_by_source"].values()) == res["evaluations"]
+    assert res["n_by_source"]["sobol"] == res["n_init"]
     assert np.hypot(*(np.array(res["surrogate_best"]["z"]) - BUMP_ARGMAX)) < 0.3
 
 
