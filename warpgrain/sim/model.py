@@ -187,7 +187,7 @@ class Model:
             raise UserError(f"dtype must be 'float32' or 'float64', got {dtype!r}")
         if params is None:
             params = "paper"
-        self.params: Material = params if isinstance(params, Material) else get_preset(params)
+        self.params: Material = get_preset(params)
         self.grain_types: list[Grain] = list(grain_types)
         if not self.grain_types:
             raise UserError("a model needs at least one grain type")

@@ -169,8 +169,9 @@ PRESETS: dict[str, Material] = {
 """Named presets; use `get_preset` to get one."""
 
 
-def get_preset(name: str) -> Material:
-    """The preset called ``name`` ("paper" or "fast"); raises `UserError` for unknown names."""
+def get_preset(name: str | Material) -> Material:
+    """The preset called ``name`` ("paper" or "fast"), or ``name`` itself if it is a `Material`
+    already: the one resolver every layer uses. Raises `UserError` for unknown names."""
     if isinstance(name, Material):
         return name
     try:

@@ -25,9 +25,7 @@ PAPER_SPEED = 20.0
 
 
 def _params(params: Material | str | None) -> Material:
-    if params is None:
-        return get_preset("paper")
-    return get_preset(params) if isinstance(params, str) else params
+    return get_preset("paper" if params is None else params)
 
 
 def scene(
