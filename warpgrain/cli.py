@@ -123,6 +123,16 @@ def _root(
     """warpgrain: 2D granular packings from grain shape."""
 
 
+def _box_option() -> object:
+    """``--box W,H`` of every command that pours (one help text: the scene-sizing law)."""
+    return typer.Option(
+        None,
+        "--box",
+        help="Box W,H in m (default: sized for --n, the paper's 108,402 at 900 grains and narrowed by "
+        "sqrt(n/900) below).",
+    )
+
+
 def print_json(obj: object) -> None:
     """Print ``obj`` as JSON on stdout (the CLI's machine-readable output)."""
     typer.echo(json.dumps(obj, indent=2, sort_keys=False))
@@ -506,12 +516,7 @@ def study_rve_cmd(
     preset: str = typer.Option("paper", "--preset", help="paper or fast."),
     seed: int = typer.Option(0, "--seed", help="Seed of pour 0; pour k uses seed + k."),
     d_max: float = typer.Option(80.0, "--d-max", help="Largest RVE diameter, m (1 m steps)."),
-    box: str | None = typer.Option(
-        None,
-        "--box",
-        help="Box W,H in m (default: sized for --n, the paper's 108,402 at 900 grains and narrowed by "
-        "sqrt(n/900) below).",
-    ),
+    box: str | None = _box_option(),
     t_max: float = typer.Option(60.0, "--t-max", help="Simulated seconds at most per pour."),
     device: str = typer.Option("cpu", "--device", help="Warp device."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Progress bar on stderr."),
@@ -555,12 +560,7 @@ def study_ellipses_cmd(
     n: int = typer.Option(900, "--n", help="Grains per pour."),
     preset: str = typer.Option("paper", "--preset", help="paper or fast (friction is set to 0)."),
     seed: int = typer.Option(0, "--seed", help="Seed of repeat 0; repeat i uses seed + i."),
-    box: str | None = typer.Option(
-        None,
-        "--box",
-        help="Box W,H in m (default: sized for --n, the paper's 108,402 at 900 grains and narrowed by "
-        "sqrt(n/900) below).",
-    ),
+    box: str | None = _box_option(),
     rve_diameter: float | None = typer.Option(
         None,
         "--rve-diameter",
@@ -842,12 +842,7 @@ def sweep_rca(
     seed: int = typer.Option(0, "--seed", help="Seed of the first repeat."),
     device: str = typer.Option("cpu", "--device", help="Warp device of each pour: cpu or cuda."),
     dtype: str = typer.Option("float32", "--dtype", help="float32 or float64."),
-    box: str | None = typer.Option(
-        None,
-        "--box",
-        help="Box W,H in m (default: sized for --n, the paper's 108,402 at 900 grains and narrowed by "
-        "sqrt(n/900) below).",
-    ),
+    box: str | None = _box_option(),
     rve_diameter: float | None = typer.Option(
         None,
         "--rve-diameter",
