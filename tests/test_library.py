@@ -116,6 +116,38 @@ def test_sigkill_mid_build_then_rerun_completes(tmp_path, full_build):
     assert _rows(path) == _rows(path_full)
 
 
+def test_raising_probe_retries_holes_as_a_fresh_build_would(full_build, tmp_path):
+    import shutil
+
+    path_full, _ = full_build
+    pts = EASY_PTS + [HOLE_PT]
+    path = tmp_path / "raised.sqlite"
+    shutil.copy(path_full, path)  # built with probe=1: the hole's realisation 1 is "skipped"
+    summary = build_grid_library(path, realisations=2, workers=1, probe=2, params=FAST, points=pts)
+    fresh = tmp_path / "fresh.sqlite"
+    build_grid_library(fresh, realisations=2, workers=1, probe=2, params=FAST, points=pts)
+    assert _rows(path) == _rows(fresh)
+    assert {(r[0], r[1]): r[2] for r in _rows(path)}[(HOLE_PT, 1)] == "failed"  # run, not skipped
+    assert summary["skipped"] == 0
+    with sqlite3.connect(path) as db:
+        assert json.loads(db.execute("SELECT value FROM meta WHERE key = 'probe'").fetchone()[0]) == 2
+
+
+def test_lowering_probe_is_refused_and_changes_nothing(full_build, tmp_path):
+    import shutil
+
+    path_full, _ = full_build
+    path = tmp_path / "lowered.sqlite"
+    shutil.copy(path_full, path)
+    with sqlite3.connect(path) as db:
+        db.execute("UPDATE meta SET value = '2' WHERE key = 'probe'")
+    before = path.read_bytes()
+    with pytest.raises(UserError, match="probe=2"):
+        build_grid_library(path, realisations=2, workers=1, probe=1, params=FAST,
+                           points=EASY_PTS + [HOLE_PT])
+    assert path.read_bytes() == before
+
+
 def test_parallel_build_equals_serial(full_build, tmp_path):
     path_full, _ = full_build
     path = tmp_path / "par.sqlite"
@@ -173,6 +205,16 @@ def test_training_set_builds_until_n_converged_and_resumes(tmp_path):
     n_rows = len(recs)
     build_training_library(path, n=2, workers=1, params=p)  # already complete: nothing new
     assert len(load_library(path, include_failed=True)) == n_rows
+
+
+def test_parallel_training_set_equals_serial(tmp_path):
+    """Two workers hold their submissions while the grains in flight could still reach n, so they
+    run exactly the samples a serial build runs (the first n converged and the failures before)."""
+    p = CloneParams(max_generations=10)
+    serial, parallel = tmp_path / "serial.sqlite", tmp_path / "parallel.sqlite"
+    build_training_library(serial, n=3, workers=1, params=p)
+    build_training_library(parallel, n=3, workers=2, params=p)
+    assert _rows(parallel) == _rows(serial)
 
 
 def test_training_set_skips_targets_outside_the_feasible_grid_points(tmp_path, full_build):

@@ -472,6 +472,32 @@ def default_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+def _effective_probe(probe: int, realisations: int) -> int:
+    """Realisations that must all fail before a point is a hole (0 = never skip = all of them)."""
+    return realisations if probe <= 0 else min(probe, realisations)
+
+
+def _raise_probe(store: LibraryStore, probe: int, realisations: int) -> None:
+    """Let a resumed grid build raise its ``probe``: delete the "skipped" rows (the build then runs
+    those realisations) and record the new probe. Lowering it is refused: rows already run would
+    not be there in a fresh build with the smaller probe."""
+    old = store.meta
+    if not old or old.get("kind") != "grid" or "probe" not in old or int(old["probe"]) == int(probe):
+        return  # new file, another kind (init_meta refuses it), or the same probe
+    realisations = max(int(realisations), int(old.get("realisations", realisations)))
+    before = _effective_probe(int(old["probe"]), realisations)
+    after = _effective_probe(int(probe), realisations)
+    if after < before:
+        raise UserError(
+            f"{store.path} was built with probe={old['probe']}; --probe {probe} would declare holes "
+            "after fewer failed runs than the file already holds: rerun with --probe "
+            f"{old['probe']} or larger (0 = never skip)"
+        )
+    with store.db:
+        store.db.execute("DELETE FROM grains WHERE status = 'skipped'")
+        store.db.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", ("probe", json.dumps(int(probe))))
+
+
 def build_grid_library(
     path: str | os.PathLike,
     realisations: int = 10,
@@ -488,8 +514,11 @@ def build_grid_library(
 
     ``points``: restrict to these grid-point indices (default all 324; tests use a few).
     Realisations ``< probe`` of every point run first; a point whose probes all failed is a hole and
-    its remaining realisations are stored as "skipped" without running. ``max_tasks`` stops after
-    that many new rows (used to simulate an interrupted build). Returns `library_summary`.
+    its remaining realisations are stored as "skipped" without running. A resumed build may raise
+    ``probe`` (or set 0, never skip): its "skipped" rows are deleted and those realisations run, so
+    the file ends as a fresh build with the larger probe would (each realisation has its own seed);
+    lowering it is refused. ``max_tasks`` stops after that many new rows (used to simulate an
+    interrupted build). Returns `library_summary`.
     """
     if realisations < 1:
         raise UserError(f"--realisations must be >= 1, got {realisations}")
@@ -502,6 +531,7 @@ def build_grid_library(
     if any(p < 0 or p >= len(grid) for p in pts):
         raise UserError(f"grid point indices must be in [0, {len(grid) - 1}]")
     with LibraryStore(path, create=True) as store:
+        _raise_probe(store, probe, realisations)
         store.init_meta(
             {"format": FORMAT, "version": VERSION, "kind": "grid", "params": _params_meta(params),
              "seed": int(seed), "attempts": int(attempts), "probe": int(probe), "n_boundary": N_BOUNDARY,
