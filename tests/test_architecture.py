@@ -239,7 +239,7 @@ def test_the_rule_as_read_from_the_document() -> None:
     """The parsed rule says what the document says (so the checks above test something)."""
     order, leaves, _ = _layers()
     assert order[0] == "shape" and order.index("sim") < order.index("measure") < order.index("optimize")
-    assert {"errors", "paths", "signals", "warp_runtime"} <= leaves
+    assert {"errors", "paths", "signals", "warp_runtime", "pool"} <= leaves
     assert _allowed("shape") == frozenset()
     assert _allowed("sim") == {"shape"}
     for upper in ("vae", "measure", "sweep", "optimize", "record", "plots", "cli"):

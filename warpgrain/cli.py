@@ -268,7 +268,10 @@ def library_build(
         have = 0
         if exists:
             with LibraryStore(out) as store:
-                have = sum(p in selected and r < realisations for p, r in store.statuses())
+                # a raised --probe deletes the "skipped" rows before the build runs them
+                reprobe = store.meta.get("probe", probe) != probe
+                have = sum(p in selected and r < realisations and not (reprobe and s == "skipped")
+                           for (p, r), s in store.statuses().items())
         unit = f"grid rows ({len(selected)} points x {realisations} realisations, holes included)"
     if not quiet:
         typer.echo(f"library build: {have} of {goal} {unit} already in {out}; {max(goal - have, 0)} to go "

@@ -66,12 +66,10 @@ from __future__ import annotations
 
 import json
 import math
-import multiprocessing
 import os
 import sqlite3
 import time
 from collections.abc import Callable, Iterable, Iterator
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -80,8 +78,8 @@ import numpy as np
 
 from warpgrain.clone.ga import CloneParams, clone, grain_from_control_points
 from warpgrain.errors import UserError
+from warpgrain.pool import Executor, make_pool
 from warpgrain.shape.grain import Grain, resample_closed
-from warpgrain.warp_runtime import init_warp
 
 FORMAT = "warpgrain-library"
 VERSION = 1
@@ -414,62 +412,51 @@ def _params_meta(params: CloneParams) -> dict[str, Any]:
 
 
 def _execute(
-    store: LibraryStore, tasks: Iterator[tuple], workers: int, progress: Callable[[dict], None] | None,
+    store: LibraryStore, tasks: Iterator[tuple], pool: Executor, progress: Callable[[dict], None] | None,
     stop: Callable[[int], bool] | None = None,
 ) -> int:
-    """Run ``tasks`` (args of `run_task`) on ``workers`` processes, committing each row as it
-    arrives. ``stop(n_in_flight)`` is asked before each submission (lazy task streams); True ends
-    the submissions. Returns the number of rows written."""
+    """Run ``tasks`` (args of `run_task`) on ``pool`` (`warpgrain.pool`), committing each row as it
+    arrives, so a killed build loses only the tasks in flight. ``stop(n_in_flight)`` is asked before
+    each task is taken (lazy task streams); True holds the submissions until what is in flight has
+    come back, and ends them if it is still True then. A task that raises (or keeps killing its
+    worker) stops the build with its error; the rows already committed stay. Returns the number of
+    rows written."""
     written = 0
+    in_flight = 0
+    exhausted = False
 
-    def commit(row: dict[str, Any]) -> None:
-        nonlocal written
-        written += store.insert(row)
-        if progress is not None:
-            progress(row)
-
-    if workers <= 1:
-        while not (stop is not None and stop(0)):
+    def feed() -> Iterator[tuple]:
+        nonlocal in_flight, exhausted
+        while not (stop is not None and stop(in_flight)):
             try:
                 args = next(tasks)
             except StopIteration:
-                break
-            commit(run_task(*args))
-        return written
-    pending: set[Future] = set()
-    exhausted = False
-    # spawn, not fork (the default on Linux): the GA's shape kernels run in Warp, whose runtime
-    # does not survive a fork of a process that has started it (as the sweep executor warns).
-    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                             initializer=init_warp) as pool:
-        try:
-            while True:
-                while (not exhausted and len(pending) < 2 * workers
-                       and not (stop is not None and stop(len(pending)))):
-                    try:
-                        args = next(tasks)
-                    except StopIteration:
-                        exhausted = True
-                        break
-                    pending.add(pool.submit(_run_task_args, args))
-                if not pending:
-                    break
-                finished, pending = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in finished:
-                    commit(fut.result())
-        except BaseException:
-            for fut in pending:
-                fut.cancel()
-            raise
-    return written
+                exhausted = True
+                return
+            in_flight += 1
+            yield args
+
+    while True:
+        # A pool cannot wait for a task that does not exist yet, so a held stream ends the round;
+        # once the round has drained, ``stop`` is asked again with nothing in flight.
+        taken = 0
+        for _, outcome in pool.map_unordered(_run_task_args, feed()):
+            in_flight -= 1
+            taken += 1
+            if isinstance(outcome, BaseException):
+                raise outcome
+            written += store.insert(outcome)
+            if progress is not None:
+                progress(outcome)
+        if exhausted or stop is None or taken == 0:
+            return written
 
 
-def default_workers() -> int:
-    """One worker per core available to this process."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # pragma: no cover - non-Linux
-        return max(1, os.cpu_count() or 1)
+def _pool(workers: int | None) -> Executor:
+    # The project's pool (spawn, never fork: the GA's shape kernels run in Warp, whose runtime does
+    # not survive a fork of a process that has started it); each worker starts Warp for the CPU.
+    # None: one worker per core; 1 or fewer: in this process.
+    return make_pool(None if workers is None else max(1, int(workers)), warp_device="cpu")
 
 
 def _effective_probe(probe: int, realisations: int) -> int:
@@ -524,7 +511,6 @@ def build_grid_library(
         raise UserError(f"--realisations must be >= 1, got {realisations}")
     if attempts < 1:
         raise UserError(f"--attempts must be >= 1, got {attempts}")
-    workers = default_workers() if workers is None else int(workers)
     params = CloneParams() if params is None else params
     grid = grid_points()
     pts = sorted(set(range(len(grid)) if points is None else (int(p) for p in points)))
@@ -553,32 +539,34 @@ def build_grid_library(
                 yield args
 
         n_probe = min(probe, realisations) if probe > 0 else realisations
-        for phase in (0, 1):
-            done = store.statuses()
-            if phase == 0:
-                wanted = [(p, r) for r in range(n_probe) for p in pts]
-            else:
-                filled = []
-                for p in pts:
-                    probes = [done.get((p, r)) for r in range(n_probe)]
-                    if None in probes:
-                        continue  # interrupted before its probes finished; a rerun completes it
-                    if any(s == "converged" for s in probes):
-                        filled.append(p)
-                        continue
-                    for r in range(n_probe, realisations):  # a hole: record, don't run
-                        if (p, r) not in done:
-                            t = grid[p]
-                            store.insert({"point": p, "realisation": r, "R_target": t[0],
-                                          "C_target": t[1], "A_target": t[2], "status": "skipped",
-                                          "attempts": 0})
-                # Realisation-major, so an interrupted build has even coverage of the grid.
-                wanted = [(p, r) for r in range(n_probe, realisations) for p in filled]
-            todo = iter([(p, r, grid[p], int(seed), int(attempts), params)
-                         for p, r in wanted if (p, r) not in done])
-            _execute(store, counted(todo), workers, progress)
-            if take():
-                break
+        # One pool for both phases: its workers start (spawn, Warp) once.
+        with _pool(workers) as pool:
+            for phase in (0, 1):
+                done = store.statuses()
+                if phase == 0:
+                    wanted = [(p, r) for r in range(n_probe) for p in pts]
+                else:
+                    filled = []
+                    for p in pts:
+                        probes = [done.get((p, r)) for r in range(n_probe)]
+                        if None in probes:
+                            continue  # interrupted before its probes finished; a rerun completes it
+                        if any(s == "converged" for s in probes):
+                            filled.append(p)
+                            continue
+                        for r in range(n_probe, realisations):  # a hole: record, don't run
+                            if (p, r) not in done:
+                                t = grid[p]
+                                store.insert({"point": p, "realisation": r, "R_target": t[0],
+                                              "C_target": t[1], "A_target": t[2], "status": "skipped",
+                                              "attempts": 0})
+                    # Realisation-major, so an interrupted build has even coverage of the grid.
+                    wanted = [(p, r) for r in range(n_probe, realisations) for p in filled]
+                todo = iter([(p, r, grid[p], int(seed), int(attempts), params)
+                             for p, r in wanted if (p, r) not in done])
+                _execute(store, counted(todo), pool, progress)
+                if take():
+                    break
         return {**library_summary(store), "code_changed": code_changed}
 
 
@@ -604,7 +592,6 @@ def build_training_library(
     """
     if n < 1:
         raise UserError(f"--training must be >= 1, got {n}")
-    workers = default_workers() if workers is None else int(workers)
     params = CloneParams() if params is None else params
     allowed = None if feasible is None else sorted({int(p) for p in feasible})
     with LibraryStore(path, create=True) as store:
@@ -644,7 +631,8 @@ def build_training_library(
                 progress(row)
 
         # Submit only while the converged count plus runs in flight can still fall short of n.
-        _execute(store, tasks(), workers, on_row, stop=lambda in_flight: converged[0] + in_flight >= n)
+        with _pool(workers) as pool:
+            _execute(store, tasks(), pool, on_row, stop=lambda in_flight: converged[0] + in_flight >= n)
         return {**library_summary(store), "code_changed": code_changed}
 
 

@@ -46,6 +46,7 @@ import numpy as np
 from warpgrain.errors import UserError
 from warpgrain.experiment.scene import RCA_SCENE, SceneRef, plan_scene
 from warpgrain.measure.packing import Wall, largest_inside_diameter, measure_packing
+from warpgrain.pool import default_n_workers, make_pool, results_in_order
 from warpgrain.shape.grain import Grain
 
 if TYPE_CHECKING:  # the engine is imported only when a pour is run
@@ -405,7 +406,8 @@ def run_repeats(
     keys (``phi``, ``phi_clipped``, ``Z``, ``n_in_rve``), ``*_mean`` / ``*_std``, the per-repeat
     results under ``"repeats"``, ``steps`` and ``sim_time_s`` summed over repeats, ``wall_s`` the
     wall-clock time of the whole call, and ``at_rest`` true only if every repeat came to rest.
-    ``workers``: processes (default: min(repeats, CPU cores)); 1 runs them in this process.
+    ``workers``: processes (default: min(repeats, usable cores)); 1 runs them in this process. The
+    numbers do not depend on ``workers``: repeat i is the same pour (seed + i) wherever it runs.
     """
     repeats = int(repeats)
     if repeats < 1:
@@ -423,24 +425,22 @@ def run_repeats(
         (shapes, n, preset, seed + i, device, box, record_path if i == 0 else None, kwargs)
         for i in range(repeats)
     ]
-    workers = min(repeats, os.cpu_count() or 1) if workers is None else max(1, int(workers))
+    workers = min(repeats, default_n_workers()) if workers is None else max(1, int(workers))
     if repeats == 1:
         one = {**kwargs, "warn": True}
         return run_pluviation(shapes, n, preset, seed, device, box, record_path, progress, **one)
-    runs: list[dict[str, Any]]
-    if workers == 1:
-        runs = [_one_repeat(j) for j in _progress(jobs, progress)]
-    else:
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor
-
-        # spawn, not fork: Warp's runtime does not survive a fork of an initialised process.
-        from warpgrain.warp_runtime import init_warp
-
-        # Each worker starts Warp before its pour, without the CUDA-driver notice on a CPU run.
-        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
-                                 initializer=init_warp, initargs=(device,)) as pool:
-            runs = list(_progress(pool.map(_one_repeat, jobs), progress, total=repeats))
+    bar = _progress(progress, repeats)
+    try:
+        # The project's pool (`warpgrain.pool`): spawned workers that each start Warp for ``device``
+        # first (no CUDA-driver notice on a CPU run), one worker in this process. Results come
+        # back in repeat order whatever order they finished in; a failing repeat raises the first
+        # failure in that order.
+        with make_pool(workers, warp_device=device) as pool:
+            runs = results_in_order(pool, _one_repeat, jobs,
+                                    on_result=None if bar is None else lambda i, r: bar.update(1))
+    finally:
+        if bar is not None:
+            bar.close()
     out: dict[str, Any] = {key: _nanmean([r[key] for r in runs]) for key in SUMMARY_KEYS}
     out.update(summarize_repeats(runs))
     first = runs[0]
@@ -482,9 +482,9 @@ def _nanmean(values: Sequence[float]) -> float:
     return float(np.nanmean(vals)) if np.any(np.isfinite(vals)) else float("nan")
 
 
-def _progress(it: Any, enabled: bool, total: int | None = None) -> Any:
+def _progress(enabled: bool, total: int) -> Any:
     if not enabled:
-        return it
+        return None
     from tqdm import tqdm
 
-    return tqdm(it, total=total, unit="run", desc="repeats")
+    return tqdm(total=total, unit="run", desc="repeats")
