@@ -495,8 +495,7 @@ def row_sleep(args, cache) -> dict[str, Any]:
             print(f"  sleep row: {name} seed {seed}: {walls[-1]:.1f} s wall, {cpus[-1]:.1f} s CPU, "
                   f"{rep.steps} steps, phi {pk['phi']:.4f}, Z {pk['Z']:.3f}", file=sys.stderr, flush=True)
         out[name] = {
-            "material": {k: getattr(mat, k) for k in ("sleep_speed", "sleep_time", "sleep_force")
-                         if hasattr(mat, k)},
+            "material": {k: getattr(mat.solver, k) for k in ("sleep_speed", "sleep_time", "sleep_force")},
             "wall_s": walls, "cpu_s": cpus, "steps": steps, "at_rest": rests, "phi": phis, "Z": zs,
             "wall_s_mean": float(np.mean(walls)), "cpu_s_mean": float(np.mean(cpus)),
             "phi_mean": float(np.mean(phis)),
@@ -545,7 +544,7 @@ SLEEP_SETTINGS: dict[str, dict[str, float]] = {
     "0.01_0.25": {"sleep_speed": 0.01, "sleep_time": 0.25},  # the rest criterion's speed and time
     "0.05_0.1": {"sleep_speed": 0.05, "sleep_time": 0.1},  # eager
 }
-"""Material changes of the ``sleep`` row's variants (sleep_force: the default 0.1)."""
+"""Solver-setting changes of the ``sleep`` row's variants (sleep_force: the default 0.1)."""
 
 ROW_FUNCS = {"friction": row_friction, "types": row_types, "record": row_record, "graph": row_graph,
              "walls": row_walls, "sleep_code": row_sleep_code, "sleep_settled": row_sleep_settled,

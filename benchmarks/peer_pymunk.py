@@ -360,7 +360,7 @@ def build_space(
     grain: Any,
     snap: dict[str, np.ndarray],
     box_width: float,
-    material: Any,
+    params: Any,
     damping: float,
     sleep: bool,
     slop: float,
@@ -368,23 +368,25 @@ def build_space(
     pieces: list[np.ndarray] | None = None,
 ) -> tuple[Any, list, dict]:
     """pymunk space with one body per grain at the warpgrain ``snap`` (`State.numpy()`), static wall
-    segments, and Chipmunk's defaults otherwise. ``damping``: gamma, 1/s (space.damping =
-    exp(-gamma), the fraction of velocity kept per second); ``sleep``: enable Chipmunk's sleeping
-    (idle 0.25 s; idle speed = Chipmunk's own estimate from gravity and dt); ``slop``: m of overlap
-    Chipmunk leaves uncorrected (its default 0.1 assumes pixel units). ``pieces``: convex polygons
-    (grain frame) to put on every body as one Poly each, instead of the grain's own polygon (the
-    non-convex scene's `convex_pieces`). Returns (space, bodies, settings)."""
+    segments, and Chipmunk's defaults otherwise. ``params``: the warpgrain `Preset` (its material's
+    gravity, mu, e_n and density; its solver's rest_time as Chipmunk's idle time). ``damping``:
+    gamma, 1/s (space.damping = exp(-gamma), the fraction of velocity kept per second); ``sleep``:
+    enable Chipmunk's sleeping (idle 0.25 s; idle speed = Chipmunk's own estimate from gravity and
+    dt); ``slop``: m of overlap Chipmunk leaves uncorrected (its default 0.1 assumes pixel units).
+    ``pieces``: convex polygons (grain frame) to put on every body as one Poly each, instead of the
+    grain's own polygon (the non-convex scene's `convex_pieces`). Returns (space, bodies,
+    settings)."""
     import pymunk
 
     space = pymunk.Space()
-    space.gravity = (0.0, -float(material.gravity))
+    space.gravity = (0.0, -float(params.material.gravity))
     space.damping = math.exp(-float(damping))
     space.collision_slop = float(slop)
     if sleep:
-        space.sleep_time_threshold = float(material.rest_time)
+        space.sleep_time_threshold = float(params.solver.rest_time)
     # Chipmunk multiplies the two shapes' values: sqrt on every shape gives mu and e_n per pair.
-    friction = math.sqrt(float(material.mu))
-    elasticity = math.sqrt(float(material.e_n))
+    friction = math.sqrt(float(params.material.mu))
+    elasticity = math.sqrt(float(params.material.e_n))
     r = WALL_RADIUS
     w = float(box_width)
     walls = [
@@ -404,7 +406,7 @@ def build_space(
         body = pymunk.Body()
         shapes = [pymunk.Circle(body, radius)] if shape == "disk" else [pymunk.Poly(body, q) for q in verts]
         for s in shapes:
-            s.density = float(material.density)  # mass = density * area, moment from the shape
+            s.density = float(params.material.density)  # mass = density * area, moment from the shape
             s.friction, s.elasticity = friction, elasticity
         body.position = (float(p[0]), float(p[1]))
         body.angle = float(a)
@@ -436,7 +438,8 @@ def build_space(
         "walls": f"3 static segments, radius {r} m, inner faces on the box walls, {wall_height:.0f} m tall",
     }
     if bodies:
-        settings["mass_check"] = {**_mass_check(bodies, grain, float(material.density), "mass", "moment"),
+        rho = float(params.material.density)
+        settings["mass_check"] = {**_mass_check(bodies, grain, rho, "mass", "moment"),
                                   "cog_offset_m": float(np.hypot(*bodies[0].center_of_gravity))}
     return space, bodies, settings
 
@@ -447,7 +450,7 @@ def build_world(
     polygons: list[np.ndarray] | None,
     snap: dict[str, np.ndarray],
     box_width: float,
-    material: Any,
+    params: Any,
     damping: float,
     sleep: bool,
     wall_height: float,
@@ -462,12 +465,12 @@ def build_world(
     bodies, settings)."""
     import Box2D
 
-    g = float(material.gravity)
+    g = float(params.material.gravity)
     world = Box2D.b2World(gravity=(0.0, -g), doSleep=bool(sleep))
     # Box2D mixes friction as sqrt(f1 f2) and restitution as max(e1, e2): the pair's value on every
     # fixture gives each pair mu and e_n.
-    friction, restitution = float(material.mu), float(material.e_n)
-    density = float(material.density)
+    friction, restitution = float(params.material.mu), float(params.material.e_n)
+    density = float(params.material.density)
     r, w, h = WALL_RADIUS, float(box_width), float(wall_height)
     walls = world.CreateStaticBody(position=(0.0, 0.0))
     for half, centre in (
@@ -555,14 +558,14 @@ def build_scene(
         raise ValueError(f"unknown peer {peer!r}; choose from {', '.join(PEERS)}")
     grain = peer_grain(shape, n_vertices) if grain is None else grain
     box = Box(108.0, 402.0) if box is None else box
-    material = get_preset(preset)
-    model, state = pluviation([grain], n, box=box, seed=seed, params=material, device=device)
+    params = get_preset(preset)
+    model, state = pluviation([grain], n, box=box, seed=seed, params=params, device=device)
     snap = state.numpy()
     top = float(snap["positions"][:, 1].max()) + 200.0  # tall enough for any upward throw
     height = max(float(box.height), top)
     if peer == "box2d":
         polygons, info = box2d_polygons(shape, grain, box2d_vertices, decomposition_tol)
-        world, bodies, settings = build_world(shape, grain, polygons, snap, box.width, material, damping,
+        world, bodies, settings = build_world(shape, grain, polygons, snap, box.width, params, damping,
                                               sleep, height, velocity_iterations, position_iterations)
         return PeerScene(shape, grain, model, state, world, bodies, {**settings, **info}, peer)
     pieces, info = None, {}
@@ -571,7 +574,7 @@ def build_scene(
         info = {"decomposition": {"method": "pymunk.autogeometry.convex_decomposition",
                                   "tolerance_m": float(decomposition_tol),
                                   **decomposition_report(pieces, grain.vertices)}}
-    space, bodies, settings = build_space(shape, grain, snap, box.width, material, damping, sleep, slop,
+    space, bodies, settings = build_space(shape, grain, snap, box.width, params, damping, sleep, slop,
                                           height, pieces)
     return PeerScene(shape, grain, model, state, space, bodies, {**settings, **info}, peer)
 
@@ -649,9 +652,9 @@ def _run_to_rest(scene: PeerScene, steps_of: Any, top_speed: Any, dt: float, t_m
     """The peer's stepping loop: ``steps_of(k)`` advances k steps of ``dt``; every ``check_every``
     steps ``top_speed()`` (m/s, the fastest boundary point) is checked against warpgrain's rest rule
     (below ``rest_speed`` for ``rest_time``); stops at rest or ``t_max`` s. Timings exclude set-up."""
-    p = scene.model.params
+    p = scene.model.preset
     max_steps = int(math.ceil(t_max / dt))
-    rest_steps = int(math.ceil(p.rest_time / dt))
+    rest_steps = int(math.ceil(p.solver.rest_time / dt))
     quiet_since: int | None = None
     steps, at_rest = 0, False
     t0, c0 = time.perf_counter(), time.process_time()
@@ -662,7 +665,7 @@ def _run_to_rest(scene: PeerScene, steps_of: Any, top_speed: Any, dt: float, t_m
         top = top_speed()
         if not math.isfinite(top):
             raise RuntimeError(f"{scene.peer} blew up (non-finite velocity) at step {steps}")
-        if top < p.rest_speed:
+        if top < p.solver.rest_speed:
             quiet_since = steps - k if quiet_since is None else quiet_since
             if steps - quiet_since >= rest_steps:
                 at_rest = True
@@ -954,7 +957,7 @@ def run_peer(args: argparse.Namespace) -> dict[str, Any]:
                   "R": d["R"], "C": d["C"], "A": d["A"], "nodes": len(g.nodes),
                   "source": source},
         "warpgrain_settings": {"preset": args.preset,
-                               **{k: v for k, v in scene.model.params.as_dict().items() if k in wanted}},
+                               **{k: v for k, v in scene.model.preset.as_dict().items() if k in wanted}},
         f"{peer}_settings": {**scene.settings, "dt": dt, "check_every": args.check_every},
         "t_max": args.t_max,
     }

@@ -1,5 +1,6 @@
 """The `fast` preset is the setting the speed-vs-error benchmark chose, by the benchmark's rule."""
 
+import dataclasses
 import json
 import math
 import sys
@@ -76,23 +77,16 @@ def test_fast_preset_is_the_committed_benchmarks_choice():
     assert choice["setting"], "the committed benchmark made no choice"
     params = choice["params"]
     fast, paper = get_preset("fast"), get_preset("paper")
-    assert fast.k_n == fast.k_s == pytest.approx(params["k"])
-    assert fast.dt_factor == pytest.approx(params["dt_factor"])
-    # the rest is the paper's: the benchmark varies nothing else
-    same = (
-        "density",
-        "mu",
-        "e_n",
-        "e_s",
-        "gravity",
-        "global_damping",
-        "rest_speed",
-        "rest_time",
-        "skin",
-        "max_node_step",
-        "overlap_tol",
-        "energy_tol",
-    )
-    for field in same:
-        assert getattr(fast, field) == getattr(paper, field), field
-    assert math.isinf(fast.damping_speed)
+    assert fast.material.k_n == fast.material.k_s == pytest.approx(params["k"])
+    assert fast.solver.dt_factor == pytest.approx(params["dt_factor"])
+    # Both parts, field for field, are what the benchmark ran under the chosen setting's name
+    # (the paper preset with that setting's changes), so nothing else differs from "paper".
+    chosen = sve.SETTINGS[choice["setting"]].material()
+    assert fast.material == chosen.material
+    assert fast.solver == chosen.solver
+    varied = {"k_n", "k_s", "dt_factor"}
+    for part in ("material", "solver"):
+        for f in dataclasses.fields(getattr(paper, part)):
+            if f.name not in varied:
+                assert getattr(getattr(fast, part), f.name) == getattr(getattr(paper, part), f.name), f.name
+    assert math.isinf(fast.material.damping_speed)

@@ -106,7 +106,7 @@ def test_free_flight_agrees_then_short_run_stays_in_box(peer):
     # Both are symplectic Euler, but Chipmunk moves positions with the velocity *before* the
     # step's kick and warpgrain with the one after it, so after N ballistic steps warpgrain has
     # fallen further by exactly N g dt^2.
-    g = sc.model.params.gravity
+    g = sc.model.material.gravity
     drop = theirs["positions"][:, 1] - ours["positions"][:, 1]
     np.testing.assert_allclose(drop, 8 * g * dt * dt, atol=1e-7)
 
@@ -160,7 +160,7 @@ def test_nonconvex_decomposition_tiles_the_polygon(peer, nonconvex):
 @pytest.mark.parametrize("engine", ["pymunk", "box2d"])
 def test_nonconvex_body_has_the_polygons_mass_and_moment(peer, nonconvex, engine):
     sc = _scene(peer, "nonconvex", n=6, engine=engine, grain=nonconvex)
-    rho = sc.model.params.density
+    rho = sc.model.material.density
     n_pieces = len(peer.convex_pieces(nonconvex.vertices))
     if engine == "pymunk":
         masses = np.array([b.mass for b in sc.bodies])
@@ -202,7 +202,7 @@ def test_box2d_starts_from_the_same_state(peer, nonconvex, shape):
         assert body.linearDamping == body.angularDamping == 0.0 and not body.sleepingAllowed
         for f in body.fixtures:
             assert f.friction == pytest.approx(0.5) and f.restitution == pytest.approx(0.4)
-            assert f.density == pytest.approx(sc.model.params.density)
+            assert f.density == pytest.approx(sc.model.material.density)
     if shape == "convex":
         (fixture,) = sc.bodies[0].fixtures
         ours = s["polygon"]

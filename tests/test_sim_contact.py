@@ -50,7 +50,7 @@ def drop_disk(e: float, n_nodes: int = 100, vn: float = 1.0, vt: float = 0.0, mu
     gap = 0.01
     model, state = drop(g, 1.0 + gap, velocity=(vt, -vn), params=mat)
     m = float(model.masses[0])
-    tc = linear_contact_time(mat.k_n, m, e)
+    tc = linear_contact_time(mat.material.k_n, m, e)
     solver = Solver(model, dt=tc / 300)
     n = int((gap / vn + 1.5 * tc) / solver.dt)
     return record(solver, state, n), model, tc
@@ -99,7 +99,7 @@ def test_head_on_disks_momentum_and_restitution():
                          velocities=np.array([[v, 0.0], [-v, 0.0]]), params=mat)
     m1, m2 = model.masses
     m_eff = m1 * m2 / (m1 + m2)
-    tc = linear_contact_time(mat.k_n, m_eff, e)
+    tc = linear_contact_time(mat.material.k_n, m_eff, e)
     solver = Solver(model, dt=tc / 300)
     p0 = m1 * v - m2 * v
     rows = record(solver, state, int((0.02 / (2 * v) + 1.5 * tc) / solver.dt))
@@ -162,7 +162,7 @@ def test_wall_half_plane_normal_and_rest_on_floor():
     m = float(model.masses[0])
     lowest = s["positions"][0, 1] + g.nodes[:, 1].min()
     # the Lehmer depth of a resolved contact is a little below the deepest node's
-    assert -lowest == pytest.approx(m * G0 / mat.k_n, rel=0.06)
+    assert -lowest == pytest.approx(m * G0 / mat.material.k_n, rel=0.06)
     assert abs(s["positions"][0, 0]) < 1e-4
 
 

@@ -126,7 +126,7 @@ def test_a_light_contact_between_nodes_is_seen_with_its_polygon_depth():
             depth = -np.min(exact_phi(g.vertices, a_in_b @ np.array([[c, -s_], [s_, c]]))[0])
             assert depth > 0.8 * delta
             # the spring's depth is the polygons' to the engine's documented contact tolerance
-            assert abs(-force[0, 0] / mat.k_n - depth) <= solver.contact_tolerance
+            assert abs(-force[0, 0] / mat.material.k_n - depth) <= solver.contact_tolerance
 
 
 # ------------------------------------------------------------------------------ central normals
@@ -229,7 +229,8 @@ def caged_rattler(v: float):
     pos = np.array([[1.0, 1.0], [3.0, 1.0], [2.0, 0.2]])
     vel = np.array([[0.0, 0.0], [0.0, 0.0], [v, 0.0]])
     model, _ = scene([big, small], [0, 0, 1], pos, box=Box(4.0, 10.0), params=mat)
-    pos[:, 1] -= model.masses * mat.gravity / mat.k_n  # start at the static overlap on the floor
+    # start at the static overlap on the floor
+    pos[:, 1] -= model.masses * mat.material.gravity / mat.material.k_n
     model, state = scene([big, small], [0, 0, 1], pos, velocities=vel, box=Box(4.0, 10.0), params=mat)
     return model, state, mat
 
@@ -241,9 +242,9 @@ def test_the_rest_rule_ends_while_a_caged_rattler_still_rocks():
     snap = state.numpy()
     speed = np.hypot(*snap["velocities"].T) + np.abs(snap["omegas"]) * model.radii
     # the old rule (every grain slower than rest_speed) would still be running: the rattler rocks
-    assert speed[2] > mat.rest_speed
+    assert speed[2] > mat.solver.rest_speed
     # strict about the rest: the cage is still
-    assert np.max(speed[:2]) < mat.rest_speed
+    assert np.max(speed[:2]) < mat.solver.rest_speed
 
 
 def test_the_rest_rule_does_not_end_while_the_rattler_carries_energy():
@@ -288,5 +289,5 @@ def test_wall_contact_is_seen_between_nodes():
         model, state = scene([g], [0], np.array([[0.0, low - 1e-5]]), np.array([angle]),
                              walls=[HalfPlane((0.0, 0.0), (0.0, 1.0))], params=mat)
         force, _ = Solver(model).contact_forces(state)
-        assert force[0, 1] == pytest.approx(mat.k_n * 1e-5, rel=0.05)
+        assert force[0, 1] == pytest.approx(mat.material.k_n * 1e-5, rel=0.05)
     assert lowest > 0

@@ -1,4 +1,4 @@
-"""Sleeping grains (`Material.sleep_speed` > 0): no contact or integration work until touched."""
+"""Sleeping grains (`SolverSettings.sleep_speed` > 0): no contact or integration work until touched."""
 
 import numpy as np
 import pytest
@@ -163,4 +163,4 @@ def test_sleep_parameters_are_validated():
     for bad in ({"sleep_speed": -1.0}, {"sleep_time": 0.0}, {"sleep_force": float("nan")}):
         with pytest.raises(UserError):
             get_preset("fast").replace(**bad)
-    assert get_preset("fast").sleep_speed == 0.0 and get_preset("paper").sleep_speed == 0.0
+    assert get_preset("fast").solver.sleep_speed == 0.0 and get_preset("paper").solver.sleep_speed == 0.0

@@ -111,7 +111,7 @@ def test_dt_far_above_stable_raises():
     Euler is unstable beyond 2) raises `SimulationUnstable`, saying where, why and what to do.
     Over a range of dt and stiffness a run either raises or returns the right answer, never NaN or
     silently wrong numbers. (Sub-steps are no rescue: they limit how far a grain moves toward what
-    it can touch, and a slow grain on the floor moves less than `Material.max_node_step` level-set
+    it can touch, and a slow grain on the floor moves less than `SolverSettings.max_node_step` level-set
     cells per step even at 40x the dt, where the contact itself is unstable.)"""
     mat = get_preset("paper")
     model, state = drop(disk_grain(1.0), 1.05, velocity=(0.0, -0.5), params=mat)
@@ -178,7 +178,7 @@ def test_stable_dt_formula():
     # circle's to ~1e-5), so two disks touching at lever arm r have m_crit = m / (2 (1 + 2 r^2 / R^2)):
     # m / 6 at r = R. The engine's r is its bounding radius, which adds a quarter level-set cell
     # (a culling margin: 1.2 % here), so dt is ~1 % more conservative than at r = R.
-    m = mat.density * 6.0
+    m = mat.material.density * 6.0
     big_r = math.sqrt(6.0 / math.pi)
     assert model.masses[0] == pytest.approx(m, rel=1e-4)
     assert model.inertias[0] == pytest.approx(m * big_r**2 / 2.0, rel=1e-4)
@@ -188,9 +188,10 @@ def test_stable_dt_formula():
     assert model.critical_mass == pytest.approx(m_crit, rel=1e-3)
     # Against the analytic m / 6 (lever arm R): never larger (the margin only makes dt smaller),
     # and smaller by at most the margin's share: (3 / (1 + 2 * 1.02^2))^(1/2) = 0.9868 at r / R = 1.02.
-    dt_analytic = mat.dt_factor * math.sqrt(m / 6.0 / max(mat.k_n, mat.k_s))
+    dt_analytic = mat.solver.dt_factor * math.sqrt(m / 6.0 / max(mat.material.k_n, mat.material.k_s))
     assert 0.9868 * dt_analytic < Solver.stable_dt(model) <= dt_analytic
-    assert Solver.stable_dt(model) == pytest.approx(mat.dt_factor * math.sqrt(m_crit / mat.k_n), rel=1e-3)
+    dt_code = mat.solver.dt_factor * math.sqrt(m_crit / mat.material.k_n)
+    assert Solver.stable_dt(model) == pytest.approx(dt_code, rel=1e-3)
     assert Solver(model, dt=1e-5).dt == 1e-5
 
 

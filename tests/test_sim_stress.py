@@ -77,7 +77,7 @@ def test_100_m_per_s_impact_does_not_tunnel(preset, shape, target):
     solver = Solver(model)
     masses = model.masses
     m_eff = float(masses[0]) if target == "floor" else float(masses[0] * masses[1] / (masses[0] + masses[1]))
-    t_contact = math.pi * math.sqrt(m_eff / mat.k_n)
+    t_contact = math.pi * math.sqrt(m_eff / mat.material.k_n)
     trace = []
     report = solver.run(state, t_max=4.0 * t_contact, until_rest=False, callback_every=1,
                         callback=lambda st, k, t: trace.append((st.numpy(), st.steps)))
@@ -108,7 +108,7 @@ def test_100_m_per_s_impact_does_not_tunnel(preset, shape, target):
     assert clear > 0.0
     assert np.all(pos[:, me, 1] > 0.0)
     # the deepest penetration is the spring-dashpot's, never more
-    x_lin = V_IMPACT * math.sqrt(m_eff / mat.k_n) * linear_max_penetration(mat.e_n)
+    x_lin = V_IMPACT * math.sqrt(m_eff / mat.material.k_n) * linear_max_penetration(mat.material.e_n)
     central = shape == "disk" or target == "grain"
     # An ellipse tip of radius b^2/a = 0.17 m spans ~1.4 node spacings h: too sharp for the engine's
     # five-node refinement (it takes it for a corner), so the outline can dip up to (h/2)^2 / (2 r)
@@ -123,7 +123,7 @@ def test_100_m_per_s_impact_does_not_tunnel(preset, shape, target):
         # 15.5 steps per contact, 0.99 at 40, 1.01 at 150); "paper" resolves it in 39
         resolved = preset == "paper"
         assert depth.max() == pytest.approx(x_lin, rel=0.05 if resolved else 0.1)
-        assert v_rel == pytest.approx(mat.e_n * V_IMPACT, rel=0.08 if resolved else 0.15)
+        assert v_rel == pytest.approx(mat.material.e_n * V_IMPACT, rel=0.08 if resolved else 0.15)
     assert depth.max() < (0.11 if preset == "fast" else 0.011) * g.equivalent_diameter
     assert depth[-1] == 0.0
 
@@ -293,7 +293,7 @@ def pour_and_check(shapes, n, width, per_row, params, t_max, seed=1):
     assert all(np.all(np.isfinite(v)) for v in snap.values())
     reach = np.array([g.bounding_radius for g in shapes])[model.type_of_grain]
     speed = np.hypot(*snap["velocities"].T) + np.abs(snap["omegas"]) * reach
-    assert report.at_rest or np.percentile(speed, 99) < model.params.rest_speed, report
+    assert report.at_rest or np.percentile(speed, 99) < model.preset.solver.rest_speed, report
     final = deepest_overlap(shapes, model, snap, solver.contact_pairs(state))
     assert len(overlaps) >= 10
     # while pouring, a 25 m/s impact penetrates ~2.5 % of a diameter with "fast" (0.25 % with

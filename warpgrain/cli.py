@@ -841,7 +841,9 @@ def sweep_rca(
     ),
     repeats: int = typer.Option(5, "--repeats", help="Pours per grid point, seeds seed..seed+repeats-1."),
     n: int = typer.Option(900, "--n", help="Grains per pour (the paper: 900)."),
-    preset: str = typer.Option("paper", "--preset", help="Material preset: paper (Table 3) or fast."),
+    preset: str = typer.Option(
+        "paper", "--preset", help="Material and solver preset: paper (Table 3) or fast."
+    ),
     seed: int = typer.Option(0, "--seed", help="Seed of the first repeat."),
     device: str = typer.Option("cpu", "--device", help="Warp device of each pour: cpu or cuda."),
     dtype: str = typer.Option("float32", "--dtype", help="float32 or float64."),

@@ -2,15 +2,17 @@
 
 Public API (other modules code against this; extend, don't break)::
 
-    from warpgrain.sim import (Model, State, Solver, SimulationUnstable, Material, Box, HalfPlane,
-                               get_preset, RunReport)
+    from warpgrain.sim import (Model, State, Solver, SimulationUnstable, Material, SolverSettings,
+                               Preset, Box, HalfPlane, get_preset, RunReport)
     from warpgrain.sim.scenes import pluviation
 
-    material = get_preset("paper")        # Material (frozen dataclass); unknown name -> UserError
-    material = material.replace(mu=0.0)   # variants (validated)
-    model, state = pluviation(shapes, n, box=Box(108.0, 402.0), seed=0, params=material,
+    preset = get_preset("paper")          # Preset(name, material, solver); unknown name -> UserError
+    preset = preset.replace(mu=0.0, rest_speed=0.02)   # variants: fields of either part by name
+    preset.material: Material; preset.solver: SolverSettings   # frozen, validated; as_dict() flat
+    model, state = pluviation(shapes, n, box=Box(108.0, 402.0), seed=0, params=preset,
                               device="cpu", dtype="float32", counts=None)
-    solver = Solver(model, dt=None)       # dt=None: automatic stable dt (solver.dt, s)
+    solver = Solver(model, dt=None, settings=None)   # dt=None: automatic stable dt (solver.dt, s);
+        # settings=None: the preset's (model.preset.solver); solver.settings: SolverSettings
     report = solver.run(state, t_max=60.0, max_steps=None, until_rest=True,
                         callback=None, callback_every=1000)
         # advances `state` in place; stops at rest, after t_max s of simulated time (of this
@@ -33,17 +35,21 @@ Public API (other modules code against this; extend, don't break)::
     phi, grad = model.phi(type_index, points)   # the narrowphase's distance field of a grain type
     solver.step(state_in, state_out, dt=None)   # one step; the only thing that advances time
     model.grain_types: list[Grain]; model.type_of_grain: (n,) int32; model.box: Box | None;
-    model.walls: list[HalfPlane]; model.n_grains; model.params: Material; model.masses,
+    model.walls: list[HalfPlane]; model.n_grains; model.material: Material (the physics);
+    model.preset: Preset (what it was built from; Solver(model)'s default settings); model.masses,
     model.inertias, model.radii: (n,) float64 (kg, kg m^2 per m depth; m)
     state = model.state(positions, angles=None, velocities=None, omegas=None); state.copy();
     state.time (s), state.steps, state.rest_clock (s the rest rule has held; carried across runs)
 
-Material fields (`warpgrain.sim.presets`): density kg/m^3; k_n, k_s kg/s^2 (N/m per m depth);
-mu; e_n, e_s; gravity m/s^2; global_damping 1/s; damping_speed m/s; dt_factor; rest_speed m/s;
-rest_time s; rest_fraction; check_every steps; overlap_tol, energy_tol (blow-up); skin; max_node_step (speed
-limit of a step, in level-set cells: see "Time step" below); sleep_speed m/s,
-sleep_time s, sleep_force (sleeping grains, off by default: see below); name. Presets "paper"
-(Table 3) and "fast" (provisional, see presets.py); `get_preset(name)`; `PRESETS`.
+Physics on the model, numerics on the solver, as in NVIDIA Newton (`warpgrain.sim.presets` says
+why each field is where it is). `Material` fields (the physics, ``model.material``): density
+kg/m^3; k_n, k_s kg/s^2 (N/m per m depth); mu; e_n, e_s; gravity m/s^2; global_damping 1/s;
+damping_speed m/s. `SolverSettings` fields (the numerics, ``solver.settings``): dt_factor;
+rest_speed m/s; rest_time s; rest_fraction; check_every steps; overlap_tol, energy_tol (blow-up);
+skin (bounding radii); max_node_step (speed limit of a step, in level-set cells: see "Time step"
+below); sleep_speed m/s, sleep_time s, sleep_force (sleeping grains, off by default: see below).
+`Preset`: name, material, solver. Presets "paper" (Table 3) and "fast" (provisional, see
+presets.py); `get_preset(name)`; `PRESETS`.
 
 Other scenes (`warpgrain.sim.scenes`): ``scene`` (anything), ``drop``, ``incline``,
 ``disk_grain``, ``rectangle_grain``, ``c_grain``.
@@ -124,14 +130,15 @@ Walls: the paper's box (floor y = 0, sides x = 0 and x = width, open top) and an
 symplectic (semi-implicit) Euler, with a global damping of touching grains
 (`Material.global_damping`, 1/s in both presets, 0 turns it off) so that piles come to rest.
 Time step (automatic: dt_factor * sqrt(m_crit / k)), stopping rules (at rest, `solver.quiet`: every
-grain but max(1, floor(`Material.rest_fraction` n)) rattlers slower than `Material.rest_speed`, and
-the rms speed sqrt(2 KE / M) too, for `Material.rest_time`; the clock lives on the state, so a
+grain but max(1, floor(`SolverSettings.rest_fraction` n)) rattlers slower than
+`SolverSettings.rest_speed`, and
+the rms speed sqrt(2 KE / M) too, for `SolverSettings.rest_time`; the clock lives on the state, so a
 run continued by another call goes on counting) and blow-up detection (its energy reference is the
 start's total energy, elastic included, so a run may start mid-collision): see
 `warpgrain.sim.solver`. Accuracy of the time step: the restitution of a contact
 resolved in n steps is off by ~1/n and an elastic collision's energy by ~(pi/n)^2 (dt_factor
 0.2 gives n >= 15; verification tests use finer steps). Speed limit: `Solver.run` never lets a
-boundary point move more than ``Solver.max_node_move`` = `Material.max_node_step` (1.0) times the
+boundary point move more than ``Solver.max_node_move`` = `SolverSettings.max_node_step` (1.0) times the
 smallest level-set spacing h of the grain types in one step (predicted as for the neighbour
 list: up to (2 v_max + g tau) per unit time in a chunk of duration tau, since two grains may
 close at twice the fastest speed); where a step of dt would, that stretch runs as sub-steps
@@ -155,7 +162,7 @@ unchanged, bit for bit; ``Model(..., specialise=...)`` is its hook to force the 
 Device "cpu" by default, "cuda" runs the same code (steps are replayed as CUDA graphs there, as
 CPU graphs on "cpu").
 
-Sleeping grains (opt-in: `Material.sleep_speed` > 0; off in both presets). A grain whose fastest
+Sleeping grains (opt-in: `SolverSettings.sleep_speed` > 0; off in both presets). A grain whose fastest
 boundary point stays slower than ``sleep_speed`` while touching something for ``sleep_time``
 sleeps: its velocity is zeroed and it is not integrated. A pair of sleeping grains is evaluated
 once with both at rest (v = 0: the static force, no dashpot) and then skipped (no narrowphase;
@@ -172,7 +179,7 @@ rule is cumulative (against the load at sleep, not the last step), so slow loadi
 """
 
 from warpgrain.sim.model import Box, HalfPlane, Model
-from warpgrain.sim.presets import PRESETS, Material, get_preset
+from warpgrain.sim.presets import PRESETS, Material, Preset, SolverSettings, get_preset
 from warpgrain.sim.solver import RunReport, SimulationUnstable, Solver
 from warpgrain.sim.state import ContactState, State
 
@@ -183,9 +190,11 @@ __all__ = [
     "HalfPlane",
     "Material",
     "Model",
+    "Preset",
     "RunReport",
     "SimulationUnstable",
     "Solver",
+    "SolverSettings",
     "State",
     "get_preset",
 ]

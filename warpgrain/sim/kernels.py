@@ -20,7 +20,7 @@ per-grain type and a scene without sleep compiles no sleep code. Each kernel doe
 - ``wall_forces``: one thread per grain against every half-plane wall.
 - ``integrate``: symplectic (semi-implicit) Euler for x, y, angle; global damping of touching
   grains; clears the force accumulators; caches (cos, sin) of the new angle.
-- sleeping scenes only (`Material.sleep_speed` > 0): ``integrate`` puts a grain to sleep after
+- sleeping scenes only (`SolverSettings.sleep_speed` > 0): ``integrate`` puts a grain to sleep after
   ``sleep_time`` slow and in contact (velocity zeroed, no longer integrated) and wakes it when
   ``wake`` was set or its load changed; ``pair_forces`` skips a pair whose grains both sleep and
   whose force was last evaluated with both asleep (at rest, so it is the static force: it adds the

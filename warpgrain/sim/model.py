@@ -18,7 +18,7 @@ from warpgrain.errors import UserError
 from warpgrain.shape.grain import Grain
 from warpgrain.shape.surface import bilinear_error_bound, cell_edge_ranges, vertex_pseudonormals
 from warpgrain.sim import kernels as kn
-from warpgrain.sim.presets import Material, get_preset
+from warpgrain.sim.presets import Material, Preset, get_preset
 
 wp.config.quiet = True  # older Warp
 if hasattr(wp, "LOG_WARNING"):
@@ -38,7 +38,7 @@ a maximum over a sub-grid, so the true maximum can be a little larger)."""
 SPECIALISATIONS = ("frictionless", "single_type", "no_sleep", "stencil_cache")
 """Kernel specialisations a scene gets where it allows them: "frictionless" (mu = 0: no tangential
 history), "single_type" (one shape: one level set, no per-grain type lookups), "no_sleep"
-(`Material.sleep_speed` = 0: no sleep code compiled in), "stencil_cache" (every scene: a contact
+(`SolverSettings.sleep_speed` = 0: no sleep code compiled in), "stencil_cache" (every scene: a contact
 patch's refinement stencil reuses the exact distances its node scan computed, instead of
 evaluating all five nodes again)."""
 
@@ -138,6 +138,11 @@ def _chunks(n_nodes: int) -> list[tuple[int, int]]:
 class Model:
     """Static scene: grain types, which grain has which type, material, walls, device and dtype.
 
+    ``params``: a `Preset` or its name (default "paper"). The model keeps its physics,
+    ``material`` (`Material`: masses from its density, the contact law, gravity, damping), and
+    the whole ``preset`` only as the default settings of ``Solver(model)`` and to decide whether
+    its kernels carry sleep code (``sleeping``); the solver alone reads the settings.
+
     Build a `State` with :meth:`state`. Warp arrays (on ``device``, float type ``dtype``):
 
     - ``geometry`` (a kernels.Geometry struct): per type T: ``t_node_start``, ``t_node_count``,
@@ -163,7 +168,7 @@ class Model:
         self,
         grain_types: Sequence[Grain],
         type_of_grain: Sequence[int] | np.ndarray,
-        params: Material | str | None = None,
+        params: Preset | str | None = None,
         walls: Sequence[HalfPlane] = (),
         box: Box | None = None,
         device: str = "cpu",
@@ -185,9 +190,11 @@ class Model:
                                 f"choose from {', '.join(SPECIALISATIONS)}")
         if dtype not in ("float32", "float64"):
             raise UserError(f"dtype must be 'float32' or 'float64', got {dtype!r}")
-        if params is None:
-            params = "paper"
-        self.params: Material = get_preset(params)
+        self.preset: Preset = get_preset("paper" if params is None else params)
+        """The preset the model was built from: ``preset.material`` is ``material``; ``preset.solver``
+        is the default `SolverSettings` of ``Solver(model)``."""
+        self.material: Material = self.preset.material
+        """The physics the model simulates (density, contact law, gravity, damping)."""
         self.grain_types: list[Grain] = list(grain_types)
         if not self.grain_types:
             raise UserError("a model needs at least one grain type")
@@ -207,9 +214,9 @@ class Model:
         # specialisations: a one-shape scene never reads the per-grain type, a frictionless one
         # carries no tangential history (see warpgrain.sim.kernels)
         self.single_type: bool = len(self.grain_types) == 1 and "single_type" in spec
-        self.frictional: bool = self.params.mu > 0.0 or "frictionless" not in spec
-        # grains at rest sleep only where the material asks for it (sleep_speed > 0)
-        self.sleeping: bool = getattr(self.params, "sleep_speed", 0.0) > 0.0 or "no_sleep" not in spec
+        self.frictional: bool = self.material.mu > 0.0 or "frictionless" not in spec
+        # grains at rest sleep only where the preset's solver settings ask for it (sleep_speed > 0)
+        self.sleeping: bool = self.preset.solver.sleep_speed > 0.0 or "no_sleep" not in spec
         self.stencil_cache: bool = "stencil_cache" in spec
         self.k = kn.get_kernels(dtype, self.frictional, self.single_type, self.sleeping, self.stencil_cache)
         self.np_float = np.float32 if dtype == "float32" else np.float64
@@ -219,7 +226,7 @@ class Model:
 
     # ------------------------------------------------------------------ construction
     def _build_types(self) -> None:
-        rho = self.params.density
+        rho = self.material.density
         f = self.np_float
         node_start, node_count, chunk_start, chunk_count = [], [], [], []
         radius, h_node, ls_start, ls_nx, ls_ny, ls_origin, ls_inv_h = [], [], [], [], [], [], []
@@ -369,7 +376,7 @@ class Model:
         gr.d_eq = wp.array(self.type_d_eq[t].astype(f), dtype=F, device=dev)
         self.grains = gr
         law = self.k.Law()
-        p = self.params
+        p = self.material
         law.k_n = F(p.k_n)
         law.k_s = F(p.k_s)
         law.zeta_n = F(p.zeta_n)

@@ -1,6 +1,8 @@
 """Scenes: the paper's pluviation (gas state in a box) and small verification set-ups.
 
-Every function returns ``(model, state)``. Random choices take an explicit ``seed``.
+Every function returns ``(model, state)``. Random choices take an explicit ``seed``. ``params`` is
+a `Preset` or its name (default "paper"): the model gets its material, and ``Solver(model)`` its
+solver settings.
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ import numpy as np
 from warpgrain.errors import UserError
 from warpgrain.shape.grain import Grain
 from warpgrain.sim.model import Box, HalfPlane, Model
-from warpgrain.sim.presets import Material, get_preset
+from warpgrain.sim.presets import Preset, get_preset
 from warpgrain.sim.state import State
 
 PAPER_SPACING = 6.0
@@ -24,7 +26,7 @@ PAPER_SPEED = 20.0
 """Initial speeds are uniform in [-PAPER_SPEED, PAPER_SPEED] m/s in a random direction (paper)."""
 
 
-def _params(params: Material | str | None) -> Material:
+def _params(params: Preset | str | None) -> Preset:
     return get_preset("paper" if params is None else params)
 
 
@@ -37,7 +39,7 @@ def scene(
     omegas: np.ndarray | None = None,
     walls: Sequence[HalfPlane] = (),
     box: Box | None = None,
-    params: Material | str | None = None,
+    params: Preset | str | None = None,
     device: str = "cpu",
     dtype: str = "float32",
 ) -> tuple[Model, State]:
@@ -52,7 +54,7 @@ def pluviation(
     n: int,
     box: Box = Box(108.0, 402.0),  # noqa: B008 - frozen dataclass
     seed: int = 0,
-    params: Material | str | None = None,
+    params: Preset | str | None = None,
     device: str = "cpu",
     dtype: str = "float32",
     counts: Sequence[int] | None = None,
@@ -185,7 +187,7 @@ def drop(
     velocity: tuple[float, float] = (0.0, 0.0),
     angle: float = 0.0,
     omega: float = 0.0,
-    params: Material | str | None = None,
+    params: Preset | str | None = None,
     device: str = "cpu",
     dtype: str = "float32",
 ) -> tuple[Model, State]:
@@ -207,7 +209,7 @@ def drop(
 def incline(
     grain: Grain,
     theta: float,
-    params: Material | str | None = None,
+    params: Preset | str | None = None,
     device: str = "cpu",
     dtype: str = "float32",
     gap: float = 0.0,

@@ -1,7 +1,7 @@
 """`Solver`: advances a `State` in time; stable dt, neighbour lists, rest and blow-up detection.
 
 ``Solver.step(state_in, state_out, dt)`` is the only thing that advances time. ``Solver.run``
-advances a state in chunks of up to ``Material.check_every`` steps: each chunk is a fixed sequence
+advances a state in chunks of up to ``SolverSettings.check_every`` steps: each chunk is a fixed sequence
 of kernel launches (pair forces, wall forces, integration; then a monitor reduction) recorded
 once as a Warp graph (CPU graphs on "cpu", CUDA graphs on "cuda") and replayed, so Python does no
 per-step work. After each chunk the host reads ~10 numbers (the monitor) and decides:
@@ -19,13 +19,13 @@ per-step work. After each chunk the host reads ~10 numbers (the monitor) and dec
 - neighbour-list rebuild: pairs are listed when their bounding circles come within a skin; the
   list is rebuilt before any grain can have moved half the skin, predicted as displacement so far
   + 2 v_max K dt + g (K dt)^2 for the next K steps (speed may double in a collision; twice a free
-  fall from rest). The skin is ``Material.skin`` bounding radii while grains are slow; a list
+  fall from rest). The skin is ``SolverSettings.skin`` bounding radii while grains are slow; a list
   rebuilt while grains fall fast gets a skin that lasts `SKIN_STEPS` steps of the fastest grain
   (up to `MAX_SKIN` radii), so a pour rebuilds every ~5-20 steps instead of every 1-2, and a list
   built that wide is rebuilt at the base skin once the grains have slowed down;
 - the next chunk's length (a power of two) from that prediction and from the speed limit;
 - speed-limited sub-stepping, only where something needs it: no boundary point may move more
-  than ``max_node_move`` = ``Material.max_node_step`` * (smallest level-set spacing of the grain
+  than ``max_node_move`` = ``SolverSettings.max_node_step`` * (smallest level-set spacing of the grain
   types) per step *toward something it can touch* within the chunk, so a fast grain can neither
   jump deep into (or through) a level set nor meet a contact in too few steps. The monitor
   reports, for chunks of 2^k steps of dt (k < `kernels.N_CLOSE`), the fastest approach speed
@@ -59,6 +59,7 @@ import warp as wp
 from warpgrain.errors import UserError
 from warpgrain.sim import kernels as kn
 from warpgrain.sim.model import Model
+from warpgrain.sim.presets import SolverSettings
 from warpgrain.sim.state import ContactState, State
 
 MAX_SUBSTEP_LEVEL = 10
@@ -87,7 +88,7 @@ def quiet(
 
 SKIN_STEPS = 16
 """A neighbour list rebuilt while grains move fast gets a skin wide enough for this many steps of
-the fastest grain's predicted motion (within [``Material.skin``, ``MAX_SKIN``])."""
+the fastest grain's predicted motion (within [``SolverSettings.skin``, ``MAX_SKIN``])."""
 MAX_SKIN = 1.0
 """The widest neighbour skin `Solver.run` builds, in largest bounding radii."""
 
@@ -263,9 +264,9 @@ class RunReport:
     """Largest sub-step level m used (0: every step was a full dt)."""
     skipped: float = 0.0
     """Force evaluations skipped because nothing could have changed, summed over steps: grain
-    pairs whose grains both sleep, and sleeping grains' wall checks (`Material.sleep_speed`)."""
+    pairs whose grains both sleep, and sleeping grains' wall checks (`SolverSettings.sleep_speed`)."""
     sleeping: int = 0
-    """Grains asleep at the end (0 unless the material lets grains sleep)."""
+    """Grains asleep at the end (0 unless the solver settings let grains sleep)."""
 
     def as_dict(self) -> dict:
         """Plain dict of the fields."""
@@ -299,20 +300,40 @@ class _Sequence:
 class Solver:
     """Explicit LS-DEM time integration of a `Model`.
 
+    ``settings``: the `SolverSettings` (time step factor, rest rule, tolerances, skin, sleeping,
+    speed limit); None: those of the preset the model was built from (``model.preset.solver``),
+    so ``Solver(model)`` runs a preset as it was named. The physics comes from ``model.material``.
     ``dt`` None -> `stable_dt`; an explicit dt (s) overrides it. ``record_graphs`` False makes `run`
     issue each chunk's launches from Python instead of replaying them as a recorded graph (same
     results, bit for bit; for measuring what the graphs save, and for debugging a kernel). After a
     run, ``steps_per_s`` and ``node_checks_per_s`` of the last run are attributes too.
     """
 
-    def __init__(self, model: Model, dt: float | None = None, record_graphs: bool = True) -> None:
+    def __init__(
+        self,
+        model: Model,
+        dt: float | None = None,
+        record_graphs: bool = True,
+        *,
+        settings: SolverSettings | None = None,
+    ) -> None:
         self.model = model
+        if settings is None:
+            settings = model.preset.solver
+        if not isinstance(settings, SolverSettings):
+            raise UserError(f"settings must be SolverSettings (e.g. get_preset('fast').solver), got "
+                            f"{type(settings).__name__}")
+        if settings.sleep_speed > 0 and not model.sleeping:
+            raise UserError("settings.sleep_speed > 0 needs a model built with sleep code: build it from a "
+                            "preset whose solver has sleep_speed > 0")
+        self.settings: SolverSettings = settings
+        """The numerics this solver runs with (the physics is ``model.material``)."""
         self.record_graphs: bool = bool(record_graphs)
         """Replay `run`'s chunks as recorded graphs (False: issue the launches from Python)."""
-        self.dt: float = float(dt) if dt is not None else self.stable_dt(model)
+        self.dt: float = float(dt) if dt is not None else self.stable_dt(model, settings)
         if not (math.isfinite(self.dt) and self.dt > 0):
             raise UserError(f"dt must be a positive number of seconds, got {dt!r}")
-        p = model.params
+        p = settings
         self.rest_steps: int = int(math.ceil(p.rest_time / self.dt))
         dev, F, V2 = model.device, model.k.F, model.k.V2
         n = model.n_grains
@@ -333,7 +354,7 @@ class Solver:
         self._seqs: dict = {}
         self._seq_owner: tuple | None = None
         self.skin: float = p.skin * float(model.radii.max())
-        """Neighbour-list skin, m, while grains are slow (``Material.skin``); `run` widens it
+        """Neighbour-list skin, m, while grains are slow (``SolverSettings.skin``); `run` widens it
         while they move fast (`plan_chunk`), up to ``max_skin``."""
         self.max_skin: float = max(MAX_SKIN * float(model.radii.max()), self.skin)
         """The widest skin `run` builds, m (`MAX_SKIN` bounding radii)."""
@@ -346,25 +367,27 @@ class Solver:
         self.steps_per_s = float("nan")
         self.node_checks_per_s = float("nan")
         self.last_report: RunReport | None = None
-        self.wake_accel: float = p.sleep_force * p.gravity
+        self.wake_accel: float = p.sleep_force * model.material.gravity
         """m/s^2: a sleeping grain wakes when its load changes by more than this per unit mass
-        (as the acceleration of its fastest boundary point; `Material.sleep_force`)."""
+        (as the acceleration of its fastest boundary point; `SolverSettings.sleep_force`)."""
         k = model.k
         for kernel in (k.pair_forces, k.wall_forces, k.integrate, k.reset_stats, k.monitor, k.closing_speed):
             kernel.module.load(wp.get_device(dev))  # compile now, not inside a graph capture
 
     # ------------------------------------------------------------------ time step
     @staticmethod
-    def stable_dt(model: Model) -> float:
-        """dt_factor * sqrt(m_crit / max(k_n, k_s)), s.
+    def stable_dt(model: Model, settings: SolverSettings | None = None) -> float:
+        """dt_factor * sqrt(m_crit / max(k_n, k_s)), s: ``dt_factor`` of ``settings`` (default
+        ``model.preset.solver``), the stiffnesses of ``model.material``.
 
         m_crit (`Model.critical_mass`) = min over grain types of 1 / (2 (1/m + r_bound^2 / I)): the
         effective mass of two such grains touching where a normal force has the largest lever arm.
         Symplectic Euler is stable for omega dt < 2 with omega = sqrt(k / m_eff), so dt_factor is
         the fraction of (half) that limit: 0.2 puts >= 15 steps into the shortest contact.
         """
-        p = model.params
-        return p.dt_factor * math.sqrt(model.critical_mass / max(p.k_n, p.k_s))
+        dt_factor = (model.preset.solver if settings is None else settings).dt_factor
+        p = model.material
+        return dt_factor * math.sqrt(model.critical_mass / max(p.k_n, p.k_s))
 
     # ------------------------------------------------------------------ kernels
     def _patch_scratch(self, capacity: int) -> tuple[wp.array, wp.array]:
@@ -420,7 +443,7 @@ class Solver:
                 counters,
                 touching,
                 s_in.sleep.arrays,
-                F(m.params.sleep_speed),
+                F(self.settings.sleep_speed),
                 cs.c_force[b],
                 cs.c_torque[b],
                 cs.c_valid[b],
@@ -467,7 +490,7 @@ class Solver:
         self._launch_forces(
             s_in, s_in.contacts, dt, self._force, self._torque, self._overlap, self._counters, self._touching
         )
-        damp = 1.0 / (1.0 + m.params.global_damping * dt)
+        damp = 1.0 / (1.0 + m.material.global_damping * dt)
         wp.launch(
             k.integrate,
             dim=m.n_grains,
@@ -482,12 +505,12 @@ class Solver:
                 self._torque,
                 self._touching,
                 F(damp),
-                F(m.params.damping_speed),
+                F(m.material.damping_speed),
                 F(dt),
                 s_in.rotations,
                 s_in.sleep.arrays,
-                F(m.params.sleep_speed),
-                F(m.params.sleep_time),
+                F(self.settings.sleep_speed),
+                F(self.settings.sleep_time),
                 F(self.wake_accel),
                 s_out.positions,
                 s_out.angles,
@@ -513,7 +536,7 @@ class Solver:
                 s.contacts.x_ref,
                 self._overlap,
                 self._overlap_seen,
-                m.k.F(m.params.rest_speed),
+                m.k.F(self.settings.rest_speed),
                 m.wall_point,
                 m.wall_normal,
                 m.k.F(self.dt),
@@ -739,7 +762,7 @@ class Solver:
     def _check(
         self, st: np.ndarray, state: State, e0: float, e_scale: float, steps: int, dt: float | None = None
     ) -> None:
-        p = self.model.params
+        p = self.settings
         dt = self.dt if dt is None else dt
         self._check_finite(st, state)
         if st[kn.STAT_OVERLAP] > p.overlap_tol:
@@ -804,7 +827,8 @@ class Solver:
         Raises `SimulationUnstable` on blow-up (never returns numbers from a blown-up run).
         """
         m = self.model
-        p = m.params
+        p = self.settings
+        g = m.material.gravity
         if t_max is None and max_steps is None and not until_rest:
             raise UserError("run needs a stop: t_max, max_steps or until_rest=True")
         # Time is counted in ticks of dt / 2^MAX_SUBSTEP_LEVEL, so sub-steps add up exactly.
@@ -838,7 +862,7 @@ class Solver:
         e0 = st[kn.STAT_KE] + st[kn.STAT_PE] + el0
         d_mean = float(np.mean(m.type_d_eq[m.type_of_grain]))
         total_mass = float(m.masses.sum())
-        e_scale = max(st[kn.STAT_KE] + el0, total_mass * p.gravity * d_mean, 1e-300)
+        e_scale = max(st[kn.STAT_KE] + el0, total_mass * g * d_mean, 1e-300)
 
         done_t = 0  # ticks simulated in this run
         done_n = 0  # steps taken in this run
@@ -854,7 +878,7 @@ class Solver:
                 "phase_level": 0 if phase == 0 else MAX_SUBSTEP_LEVEL - ((phase & -phase).bit_length() - 1),
                 "dt": self.dt,
                 "check_every": p.check_every,
-                "gravity": p.gravity,
+                "gravity": g,
                 "max_node_move": self.max_node_move,
                 "base_skin": self.skin,
                 "max_skin": self.max_skin,
@@ -999,6 +1023,6 @@ class Solver:
         m = self.model
         v2 = np.sum(snap["velocities"] ** 2, axis=1)
         ke = 0.5 * float(np.sum(m.masses * v2 + m.inertias * snap["omegas"] ** 2))
-        pe = float(np.sum(m.masses * m.params.gravity * snap["positions"][:, 1]))
+        pe = float(np.sum(m.masses * m.material.gravity * snap["positions"][:, 1]))
         el = self.elastic_energy(state)
         return {"kinetic": ke, "potential": pe, "elastic": el, "total": ke + pe + el}

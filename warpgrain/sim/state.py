@@ -99,9 +99,11 @@ class ContactState:
     @staticmethod
     def estimate_capacity(model) -> int:
         """Pairs the list can hold: for each grain, the neighbours whose centres fit in a circle of
-        radius 2 r_max + skin at packing fraction 1, halved (i < j), plus a margin."""
+        radius 2 r_max + skin at packing fraction 1, halved (i < j), plus a margin. The skin is
+        the model's preset's (``model.preset.solver.skin``); a solver with a wider one grows the
+        list when it rebuilds it."""
         r_max = float(model.radii.max())
-        skin = model.params.skin * r_max
+        skin = model.preset.solver.skin * r_max
         a_min = min(g.area for g in model.grain_types)
         per_grain = np.pi * (2 * r_max + skin) ** 2 / a_min / 2.0
         n = model.n_grains
@@ -119,7 +121,7 @@ class ContactState:
 
 
 class SleepState:
-    """Which grains sleep (`Material.sleep_speed` > 0), shared by a state and its twin.
+    """Which grains sleep (`SolverSettings.sleep_speed` > 0), shared by a state and its twin.
 
     - ``state``: (n,) int32, `kernels.SLEEP_AWAKE` (0), `SLEEP_NEW` (1: fell asleep last step) or
       `SLEEP_ASLEEP` (2). A sleeping grain has zero velocity and is not integrated.
@@ -296,7 +298,7 @@ class State:
         self.rest_clock = other.rest_clock
 
     def sleeping(self) -> np.ndarray:
-        """(n,) bool: which grains sleep now (all False unless the material lets grains sleep)."""
+        """(n,) bool: which grains sleep now (all False unless the solver settings let grains sleep)."""
         return self.sleep.state.numpy() != kn.SLEEP_AWAKE
 
     def numpy(self) -> dict[str, np.ndarray]:

@@ -7,7 +7,7 @@ phi and Z in the RVE. Each pluviation is one task and one store row, keyed by
 
     ResultKey(shape_id="R0.70-C0.90-A0.40", seed=seed0 + repeat, config_hash=...)
 
-where the config hash covers everything else that decides the result (material parameters of the
+where the config hash covers everything else that decides the result (material and solver settings of the
 preset, n, box, RVE diameter, dtype, device kind, t_max, grain area, the grains' control points,
 `RECORD_SCHEMA`). The box and RVE are the pour's scene as `warpgrain.experiment.scene.plan_scene`
 sizes it for ``n`` (the paper's 108 x 402 m and 50 m at 900 grains, narrowed by sqrt(n / 900)
@@ -133,7 +133,10 @@ class RCASweep:
                     raise UserError(f"--{axis} values must lie in (0, 1], got {v!r}")
 
     def material(self) -> dict:
-        """The preset's material parameters (raises `UserError` for an unknown preset)."""
+        """The preset's parameters as one flat dict, material and solver settings and name
+        (`Preset.as_dict`; raises `UserError` for an unknown preset). Stored under the config's
+        ``"material"`` key, as before the two were split (issue 17), so the hashes of existing
+        sweep stores still match."""
         from warpgrain.sim.presets import get_preset
 
         return get_preset(self.preset).as_dict()
