@@ -47,7 +47,7 @@ for n_vertices in (720,):
                 seen += 1
                 lateral.append(abs(f[1]) / abs(f[0]))
                 if depth > 0:
-                    ratio.append(-f[0] / (mat.k_n * depth))
+                    ratio.append(-f[0] / (mat.material.k_n * depth))
         print(json.dumps({
             "n_vertices": n_vertices, "delta": delta, "orientations": 20, "seen": seen,
             "lateral_over_normal_max": max(lateral) if lateral else None,

@@ -56,7 +56,7 @@ def main() -> None:
             "preset": "fast", "at_rest": bool(report.at_rest), "sim_time_s": round(report.sim_time_s, 3),
             "t_max_s": args.t_max, "cpu_s": round(cpu, 1), "steps": report.steps,
             "substeps": getattr(report, "substeps", None), "pair_rebuilds": report.pair_rebuilds,
-            "grains_above_rest_speed": int(np.count_nonzero(speed > material.rest_speed)),
+            "grains_above_rest_speed": int(np.count_nonzero(speed > material.solver.rest_speed)),
             "max_speed": float(speed.max()), "code": _code_version(), "machine": machine(),
             "date": time.strftime("%Y-%m-%d %H:%M:%S"),
         }), flush=True)

@@ -2,7 +2,7 @@
 
 For each scene of the speed-vs-error benchmark (900 grains: disks, the convex library grain, the
 non-convex library grain) and seed: pour from the paper's gas with a preset until the solver's rest
-rule (`warpgrain.sim.solver.quiet`, held for `Material.rest_time`) stops it, measure phi and Z in
+rule (`warpgrain.sim.solver.quiet`, held for `SolverSettings.rest_time`) stops it, measure phi and Z in
 the 50 m RVE, continue the same state for 5 s of simulated time with the rest rule off, and measure
 again. docs/architecture.md asks |dphi| < 0.002 and |dZ| < 0.02.
 
@@ -51,7 +51,7 @@ def measure(model: Any, solver: Any, state: Any, grain: Any) -> dict[str, float]
     keys = ("phi", "phi_clipped", "Z", "Z_no_rattlers", "Z_geometric", "rattlers", "n_in_rve")
     out = {k: m[k] for k in keys if k in m}
     out["max_speed"] = float(speed.max())
-    out["grains_above_rest_speed"] = int(np.count_nonzero(speed > model.params.rest_speed))
+    out["grains_above_rest_speed"] = int(np.count_nonzero(speed > model.preset.solver.rest_speed))
     return out
 
 

@@ -76,7 +76,7 @@ class Setting:
     ls_cells: float = 40.0
     """Level-set cells per equivalent diameter."""
     extra: dict[str, Any] = field(default_factory=dict)
-    """Other `Material` fields to change."""
+    """Other fields of the preset to change (`Material` or `SolverSettings` fields, by name)."""
 
     def material(self) -> Any:
         from warpgrain.sim import get_preset
@@ -383,7 +383,7 @@ def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
 def choose_fast(rows: list[dict[str, Any]], min_seeds: int = 3) -> dict[str, Any]:
     """The `fast` preset's setting, from the data.
 
-    Candidates are the settings a `Material` can express (the paper's 100 nodes and 40 level-set
+    Candidates are the settings a `Preset` can express (the paper's 100 nodes and 40 level-set
     cells per diameter; node count and level-set spacing belong to the grain, not to a preset)
     that are measured on all three scenes, never blew up and always came to rest. The rule
     (issue 6): the least total CPU time over the three scenes among those whose mean phi and Z

@@ -50,7 +50,7 @@ from warpgrain.pool import default_n_workers, make_pool, results_in_order
 from warpgrain.shape.grain import Grain
 
 if TYPE_CHECKING:  # the engine is imported only when a pour is run
-    from warpgrain.sim.presets import Material
+    from warpgrain.sim.presets import Preset
 
 DEFAULT_T_MAX = 60.0
 """Simulated seconds after which a pour that is not yet at rest is stopped (``at_rest`` False).
@@ -91,20 +91,20 @@ def _box_origin(box: Any) -> tuple[float, float]:
     return float(getattr(box, "x0", 0.0)), float(getattr(box, "y0", 0.0))
 
 
-def _preset(preset: str | Material) -> tuple[str, Material]:
-    """(name for the result, material) of a preset name or a `Material`: the material from the one
+def _preset(preset: str | Preset) -> tuple[str, Preset]:
+    """(name for the result, preset) of a preset name or a `Preset`: the preset from the one
     resolver, `warpgrain.sim.presets.get_preset` (`UserError` for an unknown name); the name as the
-    caller wrote it, or the material's own (``"custom"`` when it has none)."""
+    caller wrote it, or the preset's own."""
     from warpgrain.sim.presets import get_preset
 
     params = get_preset(preset)
-    return (preset if isinstance(preset, str) else params.name or "custom"), params
+    return (preset if isinstance(preset, str) else params.name), params
 
 
 def run_pluviation(
     shapes: Sequence[Grain] | Grain,
     n: int,
-    preset: str | Material = "paper",
+    preset: str | Preset = "paper",
     seed: int = 0,
     device: str = "cpu",
     box: Any = None,
@@ -127,8 +127,8 @@ def run_pluviation(
 
     ``shapes``: one `Grain` or several (the grains' shapes, used as given: scale them first, e.g.
     ``grain.scaled_to_area(6.0)``); ``counts``: grains of each shape (default: as equal as the
-    engine makes them); ``preset``: "paper" (Table 3), "fast", or a `Material` (e.g.
-    ``get_preset("paper").replace(mu=0.0)``); ``seed``: the gas state's seed;
+    engine makes them); ``preset``: "paper" (Table 3), "fast", or a `Preset` (material and solver
+    settings, e.g. ``get_preset("paper").replace(mu=0.0)``); ``seed``: the gas state's seed;
     ``device``: a Warp device ("cpu", "cuda"); ``box``: a `warpgrain.sim.Box` or (width, height)
     m (default: sized for ``n`` by `warpgrain.experiment.scene.plan_scene` from ``scene_ref``, the
     paper's 108 x 402 m at 900 grains); ``record_path``: write a .rrd there (a frame every
@@ -390,7 +390,7 @@ def summarize_repeats(runs: Sequence[dict[str, Any]]) -> dict[str, Any]:
 def run_repeats(
     shapes: Sequence[Grain] | Grain,
     n: int,
-    preset: str | Material = "paper",
+    preset: str | Preset = "paper",
     seed: int = 0,
     repeats: int = 5,
     device: str = "cpu",
