@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from speed_vs_error import _code_version  # noqa: E402
+from speed_vs_error import code_version  # noqa: E402
 
 from warpgrain.shape.levelset import polygon_signed_distance  # noqa: E402
 from warpgrain.sim import Solver, get_preset  # noqa: E402
@@ -27,7 +27,7 @@ from warpgrain.sim.scenes import disk_grain, scene  # noqa: E402
 
 R = math.sqrt(6.0 / math.pi)
 mat = get_preset("paper").replace(gravity=0.0, mu=0.0, global_damping=0.0)
-code = _code_version()
+code = code_version()
 for n_vertices in (720,):
     g = disk_grain(R, n_nodes=100, n_vertices=n_vertices)
     rng = np.random.default_rng(1)

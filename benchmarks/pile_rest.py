@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from speed_vs_error import SCENES, _code_version, machine, scene_grain  # noqa: E402
+from speed_vs_error import SCENES, code_version, machine, scene_grain  # noqa: E402
 
 
 def main() -> None:
@@ -57,7 +57,7 @@ def main() -> None:
             "t_max_s": args.t_max, "cpu_s": round(cpu, 1), "steps": report.steps,
             "substeps": getattr(report, "substeps", None), "pair_rebuilds": report.pair_rebuilds,
             "grains_above_rest_speed": int(np.count_nonzero(speed > material.solver.rest_speed)),
-            "max_speed": float(speed.max()), "code": _code_version(), "machine": machine(),
+            "max_speed": float(speed.max()), "code": code_version(), "machine": machine(),
             "date": time.strftime("%Y-%m-%d %H:%M:%S"),
         }), flush=True)
 

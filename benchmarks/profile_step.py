@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from speed_vs_error import _code_version, machine, scene_grain  # noqa: E402
+from speed_vs_error import code_version, machine, scene_grain  # noqa: E402
 
 from warpgrain.paths import write_json_atomic  # noqa: E402
 
@@ -140,7 +140,7 @@ def main(argv: list[str] | None = None) -> dict:
         "device": args.device,
         "dtype": model.dtype,
         "machine": machine(),
-        "code": _code_version(),
+        "code": code_version(),
         "load_average": os.getloadavg(),
         "nodes_per_grain": int(len(grain.nodes)),
         "settle": settle,

@@ -27,7 +27,7 @@ from typing import Any
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
-from speed_vs_error import SCENES, _code_version, machine, scene_grain  # noqa: E402
+from speed_vs_error import SCENES, code_version, machine, scene_grain  # noqa: E402
 
 from warpgrain.paths import write_json_atomic  # noqa: E402
 
@@ -62,7 +62,7 @@ def run_one(task: dict[str, Any]) -> dict[str, Any]:
     from warpgrain.sim.scenes import pluviation
 
     wp.config.quiet = True
-    code = _code_version()  # the tree the engine was imported from (at the start of the pour)
+    code = code_version()  # the tree the engine was imported from (at the start of the pour)
     grain = scene_grain(task["scene"])
     model, state = pluviation([grain], 900, seed=int(task["seed"]), params=get_preset(task["preset"]))
     solver = Solver(model)

@@ -31,7 +31,8 @@ directory (one process per core). ``report`` aggregates whatever runs exist into
 stay within 0.01 and 0.1 of the paper's on every scene: the `fast` preset (README, presets.py).
 
 Timings: wall time and CPU time (``time.process_time``) of the pour alone (Solver.run), kernels
-compiled and graphs recorded before the clock starts. The benchmark box is a shared 2-core machine;
+compiled and graphs recorded before the clock starts: `run_pluviation`'s ``pour_wall_s`` and
+``cpu_s``, with its ``warmup_steps``. The benchmark box is a shared 2-core machine;
 CPU time is what the Pareto plot uses because wall time includes waiting for a core.
 """
 
@@ -62,6 +63,12 @@ PHI_TOL = 0.01
 Z_TOL = 0.1
 T_MAX = 60.0
 GRAIN_AREA = 6.0
+BOX = (108.0, 402.0)
+"""The paper's box, m, whatever ``--n``: a small-n run is the same scene with fewer grains."""
+RVE_DIAMETER = 50.0
+"""The paper's RVE, m (given, so a run's RVE is never resized)."""
+WARMUP_STEPS = 256
+"""Steps run on a copy before the clocks start (compilation and graph recording are not timed)."""
 
 
 @dataclass(frozen=True)
@@ -136,7 +143,8 @@ def scene_grain(scene: str, n_nodes: int = 100, ls_cells: float = 40.0) -> Any:
     return grain.with_resolution(n_nodes=int(n_nodes), ls_spacing=grain.equivalent_diameter / ls_cells)
 
 
-def _code_version() -> str:
+def code_version() -> str:
+    """Short git hash of the warpgrain checkout, ``+dirty`` if warpgrain/ has uncommitted changes."""
     import warpgrain
 
     root = Path(warpgrain.__file__).resolve().parent.parent
@@ -157,6 +165,11 @@ def _code_version() -> str:
         return "unknown"
 
 
+
+# The old private name, for scripts still importing it (benchmarks/vae_width.py, not yet committed):
+# new code imports `code_version`.
+_code_version = code_version
+
 def machine() -> str:
     cpu = platform.processor() or platform.machine()
     try:
@@ -171,70 +184,62 @@ def machine() -> str:
 
 
 def run_one(task: dict[str, Any]) -> dict[str, Any]:
-    """Pour and measure one (scene, setting, seed); returns the JSON-ready record."""
+    """Pour and measure one (scene, setting, seed); returns the JSON-ready record.
+
+    The pour and its measurement are `warpgrain.experiment.run.run_pluviation`'s (the paper's box
+    and a 50 m RVE given, so neither is sized by n; kernels compiled and graphs recorded by its
+    warm-up before the clocks start); this adds the benchmark's bookkeeping."""
     import warp as wp
 
-    from warpgrain.experiment.run import model_walls
-    from warpgrain.measure.packing import measure_packing
-    from warpgrain.sim import Solver
-    from warpgrain.sim.scenes import pluviation
+    from warpgrain.experiment.run import run_pluviation
+    from warpgrain.sim import Box
 
     wp.config.quiet = True
     setting = SETTINGS[task["setting"]]
     grain = scene_grain(task["scene"], setting.n_nodes, setting.ls_cells)
-    material = setting.material()
-    model, state = pluviation(
-        [grain], int(task["n"]), seed=int(task["seed"]), params=material, device=task.get("device", "cpu")
-    )
-    solver = Solver(model)
-    # compile every kernel and record the graphs on a throw-away copy: not part of the timing
-    Solver(model, dt=solver.dt).run(state.copy(), max_steps=256, until_rest=False)
     load0 = os.getloadavg()
-    t0, c0 = time.perf_counter(), time.process_time()
-    report = solver.run(state, t_max=T_MAX, until_rest=True)
-    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-    snap = state.numpy()
-    pairs = np.asarray(solver.contact_pairs(state), dtype=np.int64).reshape(-1, 2)
-    m = measure_packing(
+    r = run_pluviation(
         [grain],
-        snap["positions"],
-        snap["angles"],
-        pairs,
-        np.zeros(model.n_grains, dtype=np.int64),
-        rve_diameter=50.0,
-        walls=model_walls(model),
+        int(task["n"]),
+        preset=setting.material(),
+        seed=int(task["seed"]),
+        device=task.get("device", "cpu"),
+        box=Box(*BOX),
+        t_max=T_MAX,
+        rve_diameter=RVE_DIAMETER,
+        warmup_steps=WARMUP_STEPS,
+        warn=False,
     )
-    speed = np.hypot(*snap["velocities"].T) + np.abs(snap["omegas"]) * grain.bounding_radius
-    md = m.as_dict()
+    cpu = float(r["cpu_s"])
     return {
         "scene": task["scene"],
         "setting": setting.name,
         "seed": int(task["seed"]),
         "n": int(task["n"]),
         "params": setting.describe(),
-        "dt": float(solver.dt),
-        "phi": float(md["phi"]),
-        "phi_clipped": float(md["phi_clipped"]),
-        "Z": float(md["Z"]),
-        "n_in_rve": int(md["n_in_rve"]),
-        "at_rest": bool(report.at_rest),
-        "stop_reason": report.stop_reason,
-        "steps": int(report.steps),
-        "sim_time_s": float(report.sim_time_s),
-        "wall_s": wall,
+        "dt": float(r["dt"]),
+        "phi": float(r["phi"]),
+        "phi_clipped": float(r["phi_clipped"]),
+        "Z": float(r["Z"]),
+        "n_in_rve": int(r["n_in_rve"]),
+        "at_rest": bool(r["at_rest"]),
+        "stop_reason": r["stop_reason"],
+        "steps": int(r["steps"]),
+        "sim_time_s": float(r["sim_time_s"]),
+        "wall_s": float(r["pour_wall_s"]),
         "cpu_s": cpu,
-        "ms_per_step_cpu": 1e3 * cpu / max(report.steps, 1),
-        "node_checks": float(report.node_checks),
-        "node_checks_per_cpu_s": float(report.node_checks) / cpu,
-        "ls_samples": float(report.ls_samples),
-        "p99_speed": float(np.percentile(speed, 99)),
-        "max_speed": float(speed.max()),
-        "device": str(model.device),
-        "dtype": model.dtype,
+        "ms_per_step_cpu": 1e3 * cpu / max(r["steps"], 1),
+        "node_checks": float(r["node_checks"]),
+        "node_checks_per_cpu_s": float(r["node_checks"]) / cpu,
+        "ls_samples": float(r["ls_samples"]),
+        "p99_speed": float(r["p99_speed"]),
+        "max_speed": float(r["max_speed"]),
+        "device": str(r["device"]),
+        "dtype": r["dtype"],
         "machine": machine(),
         "load_average_start": load0,
         "load_average_end": os.getloadavg(),
-        "code": _code_version(),
+        "code": code_version(),
         "python": sys.version.split()[0],
         "date": time.strftime("%Y-%m-%d %H:%M:%S"),
     }
@@ -281,7 +286,7 @@ def cmd_run(args: argparse.Namespace) -> None:
                 "n": task["n"],
                 "params": SETTINGS[task["setting"]].describe(),
                 "failed": f"{type(rec).__name__}: {rec}",
-                "code": _code_version(),
+                "code": code_version(),
                 "machine": machine(),
                 "date": time.strftime("%Y-%m-%d %H:%M:%S"),
             }

@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from speed_vs_error import _code_version, machine, scene_grain  # noqa: E402
+from speed_vs_error import code_version, machine, scene_grain  # noqa: E402
 
 
 def main() -> None:
@@ -39,7 +39,7 @@ def main() -> None:
     print(json.dumps({
         "scene": args.scene, "n": args.n, "ms_per_step_cpu": 1e3 * cpu / rep.steps,
         "ls_samples_per_step": rep.ls_samples / rep.steps, "contacts": rep.contacts,
-        "code": _code_version(), "warpgrain": str(Path(warpgrain.__file__).parent), "machine": machine(),
+        "code": code_version(), "warpgrain": str(Path(warpgrain.__file__).parent), "machine": machine(),
         "date": time.strftime("%Y-%m-%d %H:%M:%S"),
     }), flush=True)
 

@@ -22,7 +22,7 @@ from warpgrain.sim import Box, Solver, get_preset
 from warpgrain.sim.scenes import disk_grain, pluviation
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from speed_vs_error import _code_version  # noqa: E402
+from speed_vs_error import code_version  # noqa: E402
 
 g = disk_grain(1.0).scaled_to_area(6.0)
 for seed in (0, 1):
@@ -44,7 +44,7 @@ for seed in (0, 1):
             "steps": rep.steps,
             "center": list(map(float, m.rve_center)),
             "contact_tolerance": solver.contact_tolerance,
-            "code": _code_version(),
+            "code": code_version(),
         }
         for tol in (solver.contact_tolerance, 1e-6, 1e-5, 1e-4, 1e-3, 1e-2):
             gp = contacts_by_gap([g], snap["positions"], snap["angles"], tol)

@@ -109,7 +109,7 @@ def test_repeats_give_the_same_numbers_on_one_and_two_workers() -> None:
     one = run_repeats(grain, workers=1, **kw)
     two = run_repeats(grain, workers=2, **kw)
     assert [r["seed"] for r in two["repeats"]] == [3, 4]  # in repeat order, not arrival order
-    timings = {"wall_s", "cpu_s", "steps_per_s"}
+    timings = {"wall_s", "pour_wall_s", "cpu_s", "steps_per_s"}
 
     def numbers(result: dict) -> str:
         # JSON text: every value compared exactly, NaN (Z without rattlers of a tiny pile) included

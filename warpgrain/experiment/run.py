@@ -20,9 +20,16 @@ polygon gaps), ``n_grains``, ``n_in_rve``, ``n_phi``, ``n_open``, ``rattlers``,
 `warpgrain.experiment.scene.SIZINGS`), ``rve_diameter_planned``, ``scene`` (the reference scene of the
 sizing law), ``max_speed`` / ``p99_speed`` (m/s, fastest boundary point of a grain: the largest and
 the 99th percentile over grains), ``kinetic_energy`` (J/m, final), ``steps``, ``sim_time_s``,
-``wall_s``, ``dt``, ``steps_per_s``, ``at_rest``, ``stop_reason``, ``preset``, ``seed``,
+``wall_s`` (the whole call), ``pour_wall_s`` and ``cpu_s`` (wall and CPU seconds, ``time.process_time``
+of this process, of `Solver.run` alone), the solver's work counters (`WORK_COUNTERS`:
+``node_checks``, ``ls_samples``, ``contact_patches``, ``pair_rebuilds``, ``substeps``, ...),
+``dt``, ``dtype``, ``steps_per_s``, ``at_rest``, ``stop_reason``, ``preset``, ``seed``,
 ``device``, ``n_types``, ``box``, and ``record`` (path or None). A blow-up raises
 `warpgrain.sim.SimulationUnstable`; it never returns numbers.
+
+`pour` is the part after the scene is made (pour a given `Model` and `State`, measure): the
+benchmarks that build a scene of their own (`benchmarks/speed_vs_error.py`, ...) call it, so every
+packing they report is measured the way `warpgrain pluviate` measures it.
 
 The scene (box and RVE) is sized by the number of grains (`warpgrain.experiment.scene`) unless the
 caller gives it. A measurement whose RVE circle leaves the settled packing (above the free surface,
@@ -122,6 +129,7 @@ def run_pluviation(
     scene_ref: SceneRef = RCA_SCENE,
     fit_rve: bool = True,
     warn: bool = True,
+    warmup_steps: int = 0,
 ) -> dict[str, Any]:
     """Pour ``n`` grains into the box, let them settle, and measure the packing.
 
@@ -140,10 +148,11 @@ def run_pluviation(
     (n,), ``pairs`` (m, 2) and ``type_of_grain`` (n,) as numpy arrays under ``"packing"`` (not
     JSON-ready); ``fit_rve``: shrink a sized RVE that left the packing (see the module docstring;
     False keeps it and flags it, as the optimiser does so its stored results stay comparable);
-    ``warn``: print the one-line warning when the RVE is not inside. Every argument is checked
+    ``warn``: print the one-line warning when the RVE is not inside; ``warmup_steps``: see `pour`
+    (the scene is made here, then poured and measured by `pour`). Every argument is checked
     before the pour. Returns the dict described in the module docstring.
     """
-    from warpgrain.sim import Box, Solver
+    from warpgrain.sim import Box
     from warpgrain.sim.scenes import pluviation
 
     types = [shapes] if isinstance(shapes, Grain) else list(shapes)
@@ -154,7 +163,6 @@ def run_pluviation(
     check_t_max(t_max)
     box_wh = None if box is None else (_box_tuple(box) if hasattr(box, "width") else tuple(box))
     size = plan_scene(int(n), box_wh, rve_diameter, scene_ref)  # refuses a bad RVE before the pour
-    rve_planned = size.rve_diameter
     name, params = _preset(preset)
     kwargs: dict[str, Any] = {"seed": int(seed), "params": params, "device": device, "dtype": dtype}
     # A Box the caller made is passed on as is (it may carry more than width and height).
@@ -163,7 +171,89 @@ def run_pluviation(
         kwargs["counts"] = list(counts)
     wall0 = time.perf_counter()
     model, state = pluviation(types, int(n), **kwargs)
+    return pour(
+        model,
+        state,
+        size.rve_diameter,
+        sizing=size.sizing,
+        t_max=t_max,
+        dt=dt,
+        warmup_steps=warmup_steps,
+        record_path=record_path,
+        record_interval=record_interval,
+        record_layers=record_layers,
+        progress=f"pluviate n={n} seed={seed}" if progress else None,
+        keep_packing=keep_packing,
+        fit_rve=fit_rve,
+        warn=warn,
+        labels={"scene": scene_ref.name, "preset": name, "seed": int(seed), "device": str(device)},
+        started=wall0,
+    )
+
+
+WORK_COUNTERS = (
+    "node_checks",
+    "ls_samples",
+    "contact_patches",
+    "pair_rebuilds",
+    "substeps",
+    "max_substep_level",
+    "skipped",
+    "sleeping",
+)
+"""The solver's work counters (`warpgrain.sim.solver.RunReport` fields) a pour's result carries:
+what the engine did, independent of how fast the machine did it (the benchmarks divide by them)."""
+
+
+def pour(
+    model: Any,
+    state: Any,
+    rve_diameter: float,
+    *,
+    sizing: str = "given",
+    t_max: float = DEFAULT_T_MAX,
+    until_rest: bool = True,
+    dt: float | None = None,
+    warmup_steps: int = 0,
+    record_path: str | os.PathLike | None = None,
+    record_interval: float = DEFAULT_RECORD_INTERVAL,
+    record_layers: bool = True,
+    progress: str | None = None,
+    keep_packing: bool = False,
+    fit_rve: bool = True,
+    warn: bool = True,
+    labels: dict[str, Any] | None = None,
+    started: float | None = None,
+) -> dict[str, Any]:
+    """Pour a built scene (a `warpgrain.sim.Model` and its `State`, e.g. from
+    `warpgrain.sim.scenes.pluviation`) until it is at rest and measure it: `run_pluviation` after
+    its scene is made, and the benchmarks that pour a scene of their own.
+
+    ``state`` is advanced in place (a caller may go on from it: `benchmarks/rest_rule.py` does).
+    ``rve_diameter``: m, the planned RVE circle; ``sizing``: how it was chosen (one of
+    `warpgrain.experiment.scene.SIZINGS`; not "given": ``fit_rve`` may shrink it when it leaves the
+    packing); ``t_max``: s of simulated time at most; ``until_rest``: False pours for ``t_max``
+    whatever the rest rule says; ``dt``: s (default the solver's stable step); ``warmup_steps``:
+    steps run first on a copy of the state by a second solver, so that kernels are compiled and
+    graphs recorded before the clocks start (the benchmarks time the pour alone; the packing is
+    the same either way); ``progress``: a tqdm bar over simulated time with this label;
+    ``labels``: fields the caller adds to the result (preset, seed, ...), there before the recording
+    is summarised; ``started``: ``time.perf_counter()`` at which ``wall_s`` starts (default: now).
+    The other arguments are `run_pluviation`'s. Returns the dict of the module docstring (without
+    the caller's ``labels``, ``scene``, ``preset``, ``seed`` and ``device`` unless given).
+    """
+    from warpgrain.sim import Solver
+
+    check_t_max(t_max)
+    if int(warmup_steps) < 0:
+        raise UserError(f"warmup_steps must be >= 0, got {warmup_steps}")
+    wall0 = time.perf_counter() if started is None else float(started)
+    rve_planned = float(rve_diameter)
     solver = Solver(model, dt=dt)
+    if warmup_steps:
+        # A second solver on a copy: compiles and records everything the pour will replay, and
+        # leaves ``state`` and ``solver`` as they were.
+        Solver(model, dt=solver.dt).run(state.copy(), max_steps=int(warmup_steps), until_rest=False)
     tog = np.asarray(model.type_of_grain, dtype=np.int64)
     mtypes = list(model.grain_types)
     every = max(1, int(round(record_interval / float(solver.dt))))
@@ -181,7 +271,7 @@ def run_pluviation(
         bar = tqdm(
             total=float(t_max),
             unit="s",
-            desc=f"pluviate n={n} seed={seed}",
+            desc=progress,
             leave=False,
             bar_format="{l_bar}{bar}| {n:.1f}/{total:.0f} s sim [{elapsed}<{remaining}]",
         )
@@ -207,13 +297,17 @@ def run_pluviation(
     try:
         if recorder is not None:
             frame(state, 0, 0.0)
+        # The pour alone: what the benchmarks time (CPU time too: a shared machine's wall clock
+        # includes waiting for a core).
+        run_wall0, run_cpu0 = time.perf_counter(), time.process_time()
         report = solver.run(
             state,
             t_max=float(t_max),
-            until_rest=True,
+            until_rest=bool(until_rest),
             callback=frame if (recorder is not None or bar is not None) else None,
             callback_every=every,
         )
+        run_wall, run_cpu = time.perf_counter() - run_wall0, time.process_time() - run_cpu0
         snap = state.numpy()
         final_kinetic = solver.energy(state)["kinetic"]
         pairs = np.asarray(solver.contact_pairs(state), dtype=np.int64).reshape(-1, 2)
@@ -233,8 +327,7 @@ def run_pluviation(
             )
 
         m = measure(rve_planned)
-        sizing = size.sizing
-        if not m.rve_inside and size.rve_sized and fit_rve:
+        if not m.rve_inside and sizing != "given" and fit_rve:
             d_fit = shrunk_rve_diameter(mtypes, tog, snap["positions"], m.rve_center, rve_planned, walls)
             if d_fit is not None:
                 m, sizing = measure(d_fit), "shrunk"
@@ -252,25 +345,26 @@ def run_pluviation(
         **m.as_dict(),
         "gap_tol_source": "engine" if gap_tol is not None else "fallback",
         "rve_sizing": sizing,
-        "rve_diameter_planned": float(rve_planned),
-        "scene": scene_ref.name,
+        "rve_diameter_planned": rve_planned,
         "max_speed": float(speed.max()),
         "p99_speed": float(np.percentile(speed, 99)),
         "kinetic_energy": final_kinetic,
         "steps": int(report.steps),
         "sim_time_s": float(report.sim_time_s),
         "wall_s": time.perf_counter() - wall0,
+        "pour_wall_s": run_wall,
+        "cpu_s": run_cpu,
+        **{k: getattr(report, k) for k in WORK_COUNTERS if hasattr(report, k)},
         "dt": float(solver.dt),
+        "dtype": str(model.dtype),
         "steps_per_s": float(getattr(report, "steps_per_s", float("nan"))),
         "at_rest": bool(report.at_rest),
         "stop_reason": str(getattr(report, "stop_reason", "")),
-        "preset": name,
-        "seed": int(seed),
-        "device": str(device),
         "n_types": len(mtypes),
         "box": list(_box_tuple(model.box)) if model.box is not None else None,
         "record": str(record_path) if record_path is not None else None,
     }
+    result.update(labels or {})
     if warn and not result["rve_inside"]:
         warn_rve_outside(result)
     if recorder is not None:
@@ -404,7 +498,7 @@ def run_repeats(
 
     Only repeat 0 is recorded (to ``record_path``). Returns the mean values under the single-run
     keys (``phi``, ``phi_clipped``, ``Z``, ``n_in_rve``), ``*_mean`` / ``*_std``, the per-repeat
-    results under ``"repeats"``, ``steps`` and ``sim_time_s`` summed over repeats, ``wall_s`` the
+    results under ``"repeats"``, ``steps``, ``sim_time_s`` and ``cpu_s`` summed over repeats, ``wall_s`` the
     wall-clock time of the whole call, and ``at_rest`` true only if every repeat came to rest.
     ``workers``: processes (default: min(repeats, usable cores)); 1 runs them in this process. The
     numbers do not depend on ``workers``: repeat i is the same pour (seed + i) wherever it runs.
@@ -459,6 +553,7 @@ def run_repeats(
             "scene": first["scene"],
             "steps": int(sum(r["steps"] for r in runs)),
             "sim_time_s": float(sum(r["sim_time_s"] for r in runs)),
+            "cpu_s": float(sum(r["cpu_s"] for r in runs)),
             "wall_s": time.perf_counter() - t0,
             "at_rest": all(r["at_rest"] for r in runs),
             "preset": name,
