@@ -795,28 +795,26 @@ def box2d_contacts(scene: PeerScene) -> tuple[np.ndarray, float]:
 
 
 def run_warpgrain(scene: PeerScene, t_max: float) -> tuple[dict[str, Any], Any]:
-    """`Solver.run` to rest on (a copy of) the shared gas state; compile excluded from the timing.
-    Returns (result, final state)."""
-    from warpgrain.sim import Solver
+    """warpgrain's pour of (a copy of) the shared gas state, by the experiment layer's
+    `warpgrain.experiment.run.pour` (`Solver.run` to rest; kernels compiled and graphs recorded on
+    a throw-away copy before the clocks start, as bench_step.py does). Returns (result, final state):
+    the timings of `Solver.run` alone; the packing is measured by `measure`, as the peer's is."""
+    from warpgrain.experiment.run import pour
 
     state = scene.state.copy()
-    solver = Solver(scene.model)
-    # compile every kernel (and warm the caches) on a throwaway copy, as bench_step.py does
-    Solver(scene.model, dt=solver.dt).run(state.copy(), max_steps=256, until_rest=False)
-    t0, c0 = time.perf_counter(), time.process_time()
-    rep = solver.run(state, t_max=float(t_max), until_rest=True)
-    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    r = pour(scene.model, state, 50.0, t_max=float(t_max), warmup_steps=256, warn=False)
+    wall = float(r["pour_wall_s"])
     return {
         "wall_s": wall,
-        "cpu_s": cpu,
-        "steps": int(rep.steps),
-        "sim_time_s": float(rep.sim_time_s),
-        "dt": float(solver.dt),
-        "steps_per_s": rep.steps / wall,
-        "at_rest": bool(rep.at_rest),
-        "stop_reason": str(rep.stop_reason),
-        "pair_rebuilds": int(rep.pair_rebuilds),
-        "node_checks_per_s": float(rep.node_checks_per_s),
+        "cpu_s": float(r["cpu_s"]),
+        "steps": int(r["steps"]),
+        "sim_time_s": float(r["sim_time_s"]),
+        "dt": float(r["dt"]),
+        "steps_per_s": r["steps"] / wall,
+        "at_rest": bool(r["at_rest"]),
+        "stop_reason": str(r["stop_reason"]),
+        "pair_rebuilds": int(r["pair_rebuilds"]),
+        "node_checks_per_s": float(r["node_checks"]) / wall,
     }, state
 
 

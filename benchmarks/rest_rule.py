@@ -20,7 +20,6 @@ import json
 import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
@@ -30,34 +29,37 @@ sys.path.insert(0, str(HERE))
 from speed_vs_error import SCENES, code_version, machine, scene_grain  # noqa: E402
 
 from warpgrain.paths import write_json_atomic  # noqa: E402
+from warpgrain.pool import make_pool  # noqa: E402
 
 RESULTS = HERE / "results" / "rest_rule"
 EXTRA_TIME = 5.0
 """s of simulated time poured after the rest rule fired."""
 PHI_TOL = 0.002
 Z_TOL = 0.02
+RVE_DIAMETER = 50.0
+"""m, the paper's RVE (given: never resized)."""
 
 
-def measure(model: Any, solver: Any, state: Any, grain: Any) -> dict[str, float]:
+def measure(model: Any, state: Any, result: dict[str, Any]) -> dict[str, float]:
+    """The fields this benchmark keeps of a `pour` result, and how many grains still move faster
+    than the rest rule's speed (``state`` as the pour left it)."""
     import numpy as np
 
-    from warpgrain.measure.packing import box_walls, measure_packing
-
     snap = state.numpy()
-    m = measure_packing(grain, snap["positions"], snap["angles"], solver.contact_pairs(state),
-                        np.zeros(model.n_grains, dtype=np.int64), rve_diameter=50.0,
-                        walls=box_walls(model.box.width), gap_tol=solver.contact_tolerance).as_dict()
     speed = np.hypot(*snap["velocities"].T) + np.abs(snap["omegas"]) * model.radii
     keys = ("phi", "phi_clipped", "Z", "Z_no_rattlers", "Z_geometric", "rattlers", "n_in_rve")
-    out = {k: m[k] for k in keys if k in m}
+    out = {k: result[k] for k in keys if k in result}
     out["max_speed"] = float(speed.max())
     out["grains_above_rest_speed"] = int(np.count_nonzero(speed > model.preset.solver.rest_speed))
     return out
 
 
 def run_one(task: dict[str, Any]) -> dict[str, Any]:
+    """Pour to rest and 5 s beyond, by the experiment layer's `warpgrain.experiment.run.pour` (the
+    same state twice: once until the rest rule fires, then on with it off), measured after each."""
     import warp as wp
 
+    from warpgrain.experiment.run import pour
     from warpgrain.sim import Solver, get_preset
     from warpgrain.sim.scenes import pluviation
 
@@ -65,20 +67,17 @@ def run_one(task: dict[str, Any]) -> dict[str, Any]:
     code = code_version()  # the tree the engine was imported from (at the start of the pour)
     grain = scene_grain(task["scene"])
     model, state = pluviation([grain], 900, seed=int(task["seed"]), params=get_preset(task["preset"]))
-    solver = Solver(model)
-    c0 = time.process_time()
-    report = solver.run(state, t_max=float(task["t_max"]), until_rest=True)
-    cpu = time.process_time() - c0
-    at_rest = measure(model, solver, state, grain)
-    later = solver.run(state, t_max=EXTRA_TIME, until_rest=False)
-    after = measure(model, solver, state, grain)
+    solver = Solver(model)  # one solver for both pours: the second goes on as one longer run would
+    report = pour(model, state, RVE_DIAMETER, t_max=float(task["t_max"]), warn=False, solver=solver)
+    later = pour(model, state, RVE_DIAMETER, t_max=EXTRA_TIME, until_rest=False, warn=False, solver=solver)
+    at_rest, after = measure(model, state, report), measure(model, state, later)
     return {
         **task,
-        "at_rest": bool(report.at_rest),
-        "rest_time_s": float(report.sim_time_s),
-        "steps": int(report.steps),
-        "cpu_s": cpu,
-        "extra_time_s": float(later.sim_time_s),
+        "at_rest": bool(report["at_rest"]),
+        "rest_time_s": float(report["sim_time_s"]),
+        "steps": int(report["steps"]),
+        "cpu_s": float(report["cpu_s"]),
+        "extra_time_s": float(later["sim_time_s"]),
         "rest": at_rest,
         "after": after,
         "dphi": after["phi"] - at_rest["phi"],
@@ -103,10 +102,12 @@ def cmd_run(args: argparse.Namespace) -> None:
                 tasks.append({"scene": scene, "preset": args.preset, "seed": seed, "t_max": args.t_max,
                               "path": str(path)})
     print(f"{len(tasks)} pours to run ({len(scenes) * len(seeds) - len(tasks)} done)", flush=True)
-    with ProcessPoolExecutor(max_workers=args.workers) as pool:
-        futures = {pool.submit(run_one, t): t for t in tasks}
-        for f in as_completed(futures):
-            rec = f.result()
+    # The project's pool (spawned workers that start Warp; one worker runs here); each run is
+    # written as it arrives, so a stopped benchmark keeps what finished.
+    with make_pool(max(1, args.workers), warp_device="cpu") as pool:
+        for _, rec in pool.map_unordered(run_one, tasks):
+            if isinstance(rec, BaseException):
+                raise rec
             path = Path(rec.pop("path"))
             path.parent.mkdir(parents=True, exist_ok=True)
             write_json_atomic(path, rec)

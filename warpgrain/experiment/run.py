@@ -224,6 +224,7 @@ def pour(
     warn: bool = True,
     labels: dict[str, Any] | None = None,
     started: float | None = None,
+    solver: Any = None,
 ) -> dict[str, Any]:
     """Pour a built scene (a `warpgrain.sim.Model` and its `State`, e.g. from
     `warpgrain.sim.scenes.pluviation`) until it is at rest and measure it: `run_pluviation` after
@@ -238,7 +239,10 @@ def pour(
     graphs recorded before the clocks start (the benchmarks time the pour alone; the packing is
     the same either way); ``progress``: a tqdm bar over simulated time with this label;
     ``labels``: fields the caller adds to the result (preset, seed, ...), there before the recording
-    is summarised; ``started``: ``time.perf_counter()`` at which ``wall_s`` starts (default: now).
+    is summarised; ``started``: ``time.perf_counter()`` at which ``wall_s`` starts (default: now);
+    ``solver``: a `warpgrain.sim.Solver` of ``model`` to pour with (default a new one with ``dt``):
+    a caller that pours the same state again passes the same solver, so the second pour goes on
+    exactly as one longer run would.
     The other arguments are `run_pluviation`'s. Returns the dict of the module docstring (without
     the caller's ``labels``, ``scene``, ``preset``, ``seed`` and ``device`` unless given).
     """
@@ -249,7 +253,10 @@ def pour(
         raise UserError(f"warmup_steps must be >= 0, got {warmup_steps}")
     wall0 = time.perf_counter() if started is None else float(started)
     rve_planned = float(rve_diameter)
-    solver = Solver(model, dt=dt)
+    if solver is None:
+        solver = Solver(model, dt=dt)
+    elif dt is not None:
+        raise ValueError("give dt or a solver, not both (the solver has its own dt)")
     if warmup_steps:
         # A second solver on a copy: compiles and records everything the pour will replay, and
         # leaves ``state`` and ``solver`` as they were.
