@@ -285,7 +285,7 @@ def test_real_pluviation_same_rows_on_both_backends(library: Path, tmp_path: Pat
     (key_l, rec_l), = rows["local"]
     (key_d, rec_d), = rows["dask"]
     assert key_l == key_d and key_l.shape_id == "R0.20-C1.00-A0.20"
-    timing = {"wall_s", "steps_per_s"}
+    timing = {"wall_s", "pour_wall_s", "cpu_s", "steps_per_s"}  # seconds: the only fields that may differ
     same_l = {k: v for k, v in rec_l.items() if k not in timing}
     assert same_l == {k: v for k, v in rec_d.items() if k not in timing}
     assert rec_l["n_grains"] == 8 and rec_l["steps"] > 1000 and 0.0 < rec_l["phi"] < 1.0
