@@ -166,10 +166,6 @@ def code_version() -> str:
 
 
 
-# The old private name, for scripts still importing it (benchmarks/vae_width.py, not yet committed):
-# new code imports `code_version`.
-_code_version = code_version
-
 def machine() -> str:
     cpu = platform.processor() or platform.machine()
     try:
