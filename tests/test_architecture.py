@@ -8,6 +8,7 @@
     The layer order and the column are read from the document, so the document and this test
     cannot drift apart. The known breaks of the rule are listed below and in the document; each is
     a strict expected failure, so removing such an import makes the test fail until its mark goes.
+(c) No `_private` name (or `_module`) of one package is imported by another (issue 17).
 """
 
 from __future__ import annotations
@@ -269,3 +270,49 @@ def test_known_breaks_are_the_documented_ones() -> None:
         for f, m in re.findall(r"^- `([^`]+\.py)` imports `([^`]+)`", sec, flags=re.M)
     }
     assert documented == KNOWN_BREAKS
+
+
+# =========================================================================== (c) private names
+def _unit(path: Path) -> str:
+    """The unit a file belongs to for the private-name rule: its subpackage of warpgrain
+    (`sim`, `shape`, ...), `warpgrain` for a top-level module, or the top folder (`optimize`,
+    `benchmarks`, `tests`)."""
+    rel = path.relative_to(ROOT).parts
+    return rel[1] if rel[0] == "warpgrain" and len(rel) > 2 else rel[0]
+
+
+def _private_imports(source_text: str, me: str, label: str) -> list[str]:
+    """`from warpgrain.X import _name` (or an import from a `_module`) in a file of unit ``me``
+    from outside X's unit; ``label`` names the file in the messages."""
+    out = []
+    for node in ast.walk(ast.parse(source_text)):
+        if not (isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("warpgrain")):
+            continue
+        parts = node.module.split(".")
+        is_subpackage = len(parts) > 1 and (ROOT / "warpgrain" / parts[1]).is_dir()
+        source = parts[1] if is_subpackage else "warpgrain"
+        private_module = any(p.startswith("_") and not p.startswith("__") for p in parts[1:])
+        for alias in node.names:
+            private_name = alias.name.startswith("_") and not alias.name.startswith("__")
+            if (private_name or private_module) and source != me:
+                out.append(f"{label}:{node.lineno}: from {node.module} import {alias.name}")
+    return out
+
+
+def test_no_private_names_imported_across_packages() -> None:
+    """A `_name` is a package's own business: `warpgrain`, `optimize` and `benchmarks` reach other
+    packages through public names only (tests may test private helpers of the unit they test)."""
+    files = [*(ROOT / "warpgrain").rglob("*.py"), *(ROOT / "optimize").rglob("*.py"),
+             *(ROOT / "benchmarks").glob("*.py")]
+    assert len(files) > 50
+    found = [hit for f in files
+             for hit in _private_imports(f.read_text(encoding="utf-8"), _unit(f), str(f.relative_to(ROOT)))]
+    assert not found, "private names imported across packages:\n" + "\n".join(found)
+
+
+def test_private_import_check_sees_a_cross_package_import() -> None:
+    src = "from warpgrain.sim.kernels import _structs\nfrom warpgrain.shape import _kernels\n"
+    assert _private_imports(src, "optimize", "x.py") == [
+        "x.py:1: from warpgrain.sim.kernels import _structs", "x.py:2: from warpgrain.shape import _kernels"]
+    assert _private_imports(src, "sim", "x.py") == ["x.py:2: from warpgrain.shape import _kernels"]
+    assert _private_imports("from warpgrain import __version__\n", "sweep", "x.py") == []
