@@ -21,33 +21,61 @@ from typing import Any, NoReturn
 
 from warpgrain.errors import UserError
 
-DEFAULT_N = 150
-"""Grains per pluviation of the default run (the paper: 1800). Measured on a 2-core CPU box: one
-default pour costs 16-33 CPU s (most run into the 30 s cap of `DEFAULT_T_MAX`), so 30 evaluations
-on 2 workers take about 8-9 minutes plus start-up."""
+# The defaults are sized from benchmarks/results/optimize_noise/summary.json (issue 16): the
+# scatter of one shape's phi over seeds and the CPU cost of a pour at n = 150, 300, 450 (`fast`,
+# 8, 5 and 4 seeds). A pour's phi scatters by std 0.0135 at 150 grains, 0.0040 at 300 and 0.0037
+# at 450, for 31, 47 and 84 CPU s a pour: std^2 x CPU s, what a given error bar costs, is 5.7e-3,
+# 7.4e-4 and 1.2e-3. 300 grains buy an error bar 7.6 times cheaper than 150, and a search whose
+# pours are 3 times less noisy than the differences between shapes it looks for (0.01-0.05).
+#
+# Wall time on 2 workers, an idle 2-core box: start-up ~20 s; 14 search pours in 7 synchronous
+# batches of 2, each as long as its slower pour (~51 s for pours of 47 +- 7 CPU s): ~360 s; 4 GP
+# fits and acquisitions: ~15 s; 6 re-measurement pours 2 at a time: ~145 s. Total ~540 s, under
+# the 10 minutes the main job may take; a pour that never comes to rest costs at most
+# DEFAULT_T_MAX / 15 s ~ 1.7 times a typical one.
+#
+# The error bar: 6 fresh-seed pours of std ~0.004 give a standard error of 0.0016 and a 95 %
+# half-width of t(0.975, 5) x 0.0016 = 2.57 x 0.0016 ~ 0.004 in phi. Re-measuring the runner-up
+# as well (--remeasure-points 2) adds ~145 s, which the 10 minutes do not leave.
+DEFAULT_N = 300
+"""Grains per pluviation of the default run (the paper: 1800): the n with the smallest
+std^2 x CPU s of the measured ones (see the arithmetic above)."""
 DEFAULT_PRESET = "fast"
 """Simulation preset of the default run: a search compares dozens of pours with each other (the
 commands that measure one packing default to ``paper``, the paper's parameters)."""
-DEFAULT_BUDGET = 30
-"""Evaluations of the default search (the benchmark's search needs 8-15 to come within 1% of the
-grid's best on smooth surfaces; the rest absorbs measurement noise)."""
-DEFAULT_T_MAX = 30.0
-"""Simulated seconds at most per pour of the default run: the default scenes settle in 15-25 s,
-and the cap bounds the cost of a pour whose rest detection never fires (it is measured anyway,
-with ``at_rest`` false)."""
+DEFAULT_BUDGET = 14
+"""Evaluations of the default search: 6 Sobol points (5, rounded up to whole batches of 2), then 8
+from the GP, its incumbent repeats among them; what the 10 minutes leave beside the
+re-measurement."""
+DEFAULT_T_MAX = 25.0
+"""Simulated seconds at most per pour of the default run: 300-grain pours come to rest after
+14-18 s (benchmarks/results/optimize_noise/summary.json); the cap bounds the cost of a pour whose
+rest rule never fires (a rattler rocking in its cage), which is measured anyway, with
+``at_rest`` false."""
 DEFAULT_WORKERS = 2
 """Parallel evaluations of the default run (one per core of a 2-core laptop)."""
+DEFAULT_INCUMBENT_POURS = 2
+"""Pours of each new incumbent during the search: one repeat with a fresh seed, so a lucky pour
+that took the lead is checked at once and the GP sees the noise."""
+DEFAULT_REMEASURE = 6
+"""Fresh-seed pours of the best point after the search: a 95 % half-width of about 0.004 in phi
+at 300 grains (the arithmetic above)."""
+DEFAULT_REMEASURE_POINTS = 1
+"""Points re-measured after the search: the best by posterior mean (2 adds the runner-up, ~145 s)."""
 
 
 RUN_TIME = (
-    "Run time on this 2-core CPU box: the defaults (30 pours of 150 grains, 2 workers) about 11 min; "
-    "--mode grid (121 such pours) about 45 min; --stand-in --budget 15 under a minute; --preset paper "
-    "is cluster work (a 900-grain paper pour alone costs 7-26 CPU-min)."
+    "Run time on this 2-core CPU box: the defaults (14 pours of 300 grains, then 6 re-measurement "
+    "pours of the best, 2 workers) about 9 min on an idle box; --mode grid (121 such pours) about "
+    "50 min; --stand-in --budget 15 under a minute; --preset paper is cluster work (a 900-grain "
+    "paper pour alone costs 7-26 CPU-min)."
 )
-"""What a run costs, printed under --help. Sources: benchmarks/results/main_job/result.json (the
-defaults at a6c1f66: 635 s wall, 17.5 CPU-min for 30 pours), the grid scaled from it by 121 / 30;
-a paper pour of 900 grains costs 7-26 CPU-min (benchmarks/results/speed_vs_error/summary.md); the
-stand-in: `python -m optimize --stand-in --budget 15` timed 2026-12-18 at 96414bf."""
+"""What a run costs, printed under --help. Sources: benchmarks/results/optimize_noise/summary.json
+(47 CPU s per 300-grain pour; the defaults' arithmetic above this; the default run's measured wall
+time on the shared box is in benchmarks/results/optimize_noise/default_run.json), the grid as 121
+such pours on 2 cores; a paper pour of 900 grains costs 7-26 CPU-min
+(benchmarks/results/speed_vs_error/summary.md); the stand-in: `python -m optimize --stand-in
+--budget 15` timed 2026-12-18 at 96414bf."""
 
 
 def _presets() -> tuple[str, ...]:
@@ -99,6 +127,27 @@ def build_parser() -> argparse.ArgumentParser:
         "--batch", type=int, default=None, help="proposals per GP step, run in parallel (default --workers)"
     )
     p.add_argument(
+        "--remeasure",
+        type=int,
+        default=DEFAULT_REMEASURE,
+        help=f"after the search, pour the best point (and the runner-up) this many more times with fresh "
+        f"seeds; the answer is their mean with a 95 %% interval (default {DEFAULT_REMEASURE}; 0: none)",
+    )
+    p.add_argument(
+        "--remeasure-points",
+        type=int,
+        default=DEFAULT_REMEASURE_POINTS,
+        help=f"how many of the top points by the GP's posterior mean are re-measured "
+        f"(default {DEFAULT_REMEASURE_POINTS}: the best and the runner-up)",
+    )
+    p.add_argument(
+        "--incumbent-pours",
+        type=int,
+        default=DEFAULT_INCUMBENT_POURS,
+        help=f"pours of each new incumbent (largest posterior mean) during the search, the first one "
+        f"included (default {DEFAULT_INCUMBENT_POURS}; 1: no repeats)",
+    )
+    p.add_argument(
         "--workers",
         type=int,
         default=DEFAULT_WORKERS,
@@ -131,6 +180,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--stand-in",
         action="store_true",
         help="analytic stand-in objective instead of simulations (demo, tests)",
+    )
+    p.add_argument(
+        "--stand-in-noise",
+        type=float,
+        default=0.0,
+        help="Gaussian noise std added to the stand-in's phi, seeded like a pour (default 0)",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument(
@@ -178,6 +233,12 @@ def run(argv: list[str] | None = None) -> dict[str, Any]:
     _positive("--n", args.n)
     _positive("--workers", args.workers)
     batch = _positive("--batch", args.batch) if args.batch is not None else args.workers
+    _positive("--remeasure-points", args.remeasure_points)
+    _positive("--incumbent-pours", args.incumbent_pours)
+    if isinstance(args.remeasure, bool) or args.remeasure < 0:
+        raise UserError(f"--remeasure must be an integer >= 0, got {args.remeasure!r}")
+    if not (math.isfinite(args.stand_in_noise) and args.stand_in_noise >= 0):
+        raise UserError(f"--stand-in-noise must be a number >= 0, got {args.stand_in_noise}")
     if args.preset not in _presets():
         raise UserError(f"unknown --preset {args.preset!r}; choose one of {', '.join(_presets())}")
     if args.t_max is not None and not (math.isfinite(args.t_max) and args.t_max > 0):
@@ -199,7 +260,7 @@ def run(argv: list[str] | None = None) -> dict[str, Any]:
     if args.store:
         check_output_file(args.store, "--store")
     if args.stand_in:
-        evaluator: Any = FunctionEvaluator()
+        evaluator: Any = FunctionEvaluator(noise_std=args.stand_in_noise, seed=args.seed)
     else:
         evaluator = PackingEvaluator(
             n=args.n,
@@ -246,6 +307,9 @@ def run(argv: list[str] | None = None) -> dict[str, Any]:
                 batch=batch,
                 seed=args.seed,
                 bounds=bounds,
+                incumbent_pours=args.incumbent_pours,
+                remeasure=args.remeasure,
+                remeasure_points=args.remeasure_points,
             )
             result = run_search(
                 evaluator,
@@ -284,22 +348,67 @@ def _report(result: dict[str, Any], out: str) -> None:
             f"scene: {ev['n']} grains, preset {ev['preset']}, seed {ev['seed']}, box {ev['box'][0]:g} x "
             f"{ev['box'][1]:g} m, RVE diameter {ev['rve_diameter']:g} m"
         )
+    n_rm = sum(r["n"] + r.get("failed", 0) for r in result.get("remeasured") or [])
     print(
-        f"{result['mode']}: {result['evaluations']} evaluations ({result['n_simulated']} run now, "
-        f"{result['n_cached']} from the store, {result['n_invalid']} invalid) in {result['wall_s']:.0f} s"
+        f"{result['mode']}: {result['evaluations']} evaluations"
+        + (f" + {n_rm} re-measurement pours" if n_rm else "")
+        + f" ({result['n_simulated']} run now, {result['n_cached']} from the store, "
+        f"{result['n_invalid']} invalid) in {result['wall_s']:.0f} s"
     )
     by_source = result.get("n_by_source")
     if by_source and result["mode"] != "grid":
-        print(f"points: {by_source['sobol']} initial Sobol, {by_source['gp']} from the GP, "
-              f"{by_source['random']} space-filling fallbacks (the GP's proposal failed or repeated a "
-              "point already tried)")
+        print(
+            f"points: {by_source['sobol']} initial Sobol, {by_source['gp']} from the GP "
+            f"({result.get('n_gp_on_edge', 0)} on the box's edge), {by_source.get('repeat', 0)} repeats "
+            f"(another pour, fresh seed, of the incumbent or of a point the GP asked for again), "
+            f"{by_source['random']} space-filling fallbacks (the GP's proposal failed or repeated a point)"
+        )
+    obj = result["objective"]
     if best is None:
         print("no valid evaluation: every point decoded to a broken grain or failed")
     else:
         z = best["z"]
+        rm = best.get("remeasured")
+        if rm and rm.get("ci95_half") is not None:
+            value = (
+                f"{_fmt(best['value'])} +- {_fmt(rm['ci95_half'])} (95 %; mean of {rm['n']} fresh-seed "
+                f"pours, std {_fmt(rm['std'])})"
+            )
+        elif best.get("value_source") == "search pours":
+            n = best["search_pours"]
+            value = f"{_fmt(best['value'])} (mean of its {n} search pour(s), not re-measured)"
+        else:
+            value = _fmt(best["value"])
         print(
-            f"best {result['objective']} = {_fmt(best['value'])} at (z3, z4) = ({z[0]:.3f}, {z[1]:.3f})"
+            f"best {obj} = {value} at (z3, z4) = ({z[0]:.4f}, {z[1]:.4f})"
             f"  [phi {_fmt(best.get('phi'))}, Z {_fmt(best.get('Z'))}]"
+        )
+        if best.get("selected_by") == "posterior mean":
+            print(
+                f"  chosen by the GP's posterior mean ({_fmt(best['posterior_mean'])} +- "
+                f"{_fmt(best['posterior_std'])}) among the evaluated points, not by its luckiest pour"
+            )
+    remeasured = result.get("remeasured") or []
+    if len(remeasured) > 1 and remeasured[1].get("ci95_half") is not None:
+        r = remeasured[1]
+        line = (
+            f"runner-up at ({r['z'][0]:.4f}, {r['z'][1]:.4f}): {_fmt(r['mean'])} +- {_fmt(r['ci95_half'])}"
+        )
+        d = r.get("difference_to_best")
+        if d:
+            line += f"; best - runner-up = {_fmt(d['mean'])} +- {_fmt(d['ci95_half'])} (95 %)"
+        print(line)
+    observed = result.get("best_observed")
+    if observed and best is not None and observed["z"] != best["z"]:
+        print(
+            f"largest single pour: {obj} {_fmt(observed['value'])} at ({observed['z'][0]:.4f}, "
+            f"{observed['z'][1]:.4f}) (seed {observed.get('seed')}; one pour, not the answer)"
+        )
+    noise = result.get("noise")
+    if noise and (noise.get("gp_noise_std") is not None or noise.get("replicate_std") is not None):
+        print(
+            f"pour-to-pour noise (std of one pour's {obj}): GP {_fmt(noise.get('gp_noise_std'))}, "
+            f"replicates {_fmt(noise.get('replicate_std'))} ({noise.get('replicate_dof', 0)} dof)"
         )
     if result.get("surrogate_best"):
         s = result["surrogate_best"]

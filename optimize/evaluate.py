@@ -17,12 +17,12 @@ import math
 import os
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
 
-from optimize.objective import Evaluator
+from optimize.objective import Evaluator, with_seed
 from optimize.store import evaluation_key, split_config
 from warpgrain.errors import UserError
 from warpgrain.shape.grain import ShapeError
@@ -74,10 +74,14 @@ def evaluate_point(evaluator: Evaluator, z: Sequence[float], record_path: str | 
     return metrics
 
 
-def _evaluate_task(evaluator: Evaluator, task: tuple[int, list[float], str | None]) -> dict[str, Any]:
+Task = tuple[int, list[float], str | None, int | None]
+"""(index in the batch, z, recording path, seed or None for the evaluator's own)."""
+
+
+def _evaluate_task(evaluator: Evaluator, task: Task) -> dict[str, Any]:
     # Top level so functools.partial(_evaluate_task, evaluator) pickles for worker processes.
-    _, z, record_path = task
-    return evaluate_point(evaluator, z, record_path)
+    _, z, record_path, seed = task
+    return evaluate_point(evaluator if seed is None else with_seed(evaluator, seed), z, record_path)
 
 
 class EvaluationRunner:
@@ -106,28 +110,46 @@ class EvaluationRunner:
         tag = hashlib.sha256(repr(tuple(key)).encode()).hexdigest()[:8]
         return os.path.join(self.packings_dir, f"packing_z3_{z[0]:+.3f}_z4_{z[1]:+.3f}_{tag}.rrd")
 
-    def run(self, points: Sequence[np.ndarray]) -> list[tuple[dict[str, Any], bool]]:
+    def key(self, z: np.ndarray, seed: int | None = None) -> ResultKey:
+        """Store key of the evaluation of z (2,) with ``seed`` (None: the evaluator's own)."""
+        config = self.config if seed is None else {**self.config, "seed": int(seed)}
+        return evaluation_key(config, z)
+
+    def run(
+        self,
+        points: Sequence[np.ndarray],
+        seeds: Sequence[int | None] | None = None,
+        on_result: Callable[[], None] | None = None,
+    ) -> list[tuple[dict[str, Any], bool]]:
         """Evaluate ``points`` (each (2,) float64); returns ``(record, cached)`` in input order.
 
-        Each finished evaluation is put in the store as soon as it completes, so a kill loses only
-        evaluations still running.
+        ``seeds`` (one per point, None for the evaluator's own seed): pour a point with another
+        seed (`with_seed`), stored under that seed. ``on_result`` is called once per point as it is
+        done (a progress bar). Each finished evaluation is put in the store as
+        soon as it completes, so a kill loses only evaluations still running; what is returned,
+        and the stop after `MAX_CONSECUTIVE_FAILURES` failures in a row, follow the input order,
+        never the order in which the workers finish.
         """
+        seeds = list(seeds) if seeds is not None else [None] * len(points)
         out: list[tuple[dict[str, Any], bool] | None] = [None] * len(points)
         keys: dict[int, ResultKey] = {}
-        tasks: list[tuple[int, list[float], str | None]] = []
-        for i, z in enumerate(points):
+        tasks: list[Task] = []
+        for i, (z, seed) in enumerate(zip(points, seeds, strict=True)):
             z = np.asarray(z, dtype=np.float64)
-            key = evaluation_key(self.config, z)
+            key = self.key(z, seed)
             stored = self.store.get(key)
             if stored is not None:
                 out[i] = (stored, True)
                 self.n_cached += 1
+                if on_result is not None:
+                    on_result()
                 continue
             keys[i] = key
-            tasks.append((i, [float(z[0]), float(z[1])], self.record_path(z, key)))
+            tasks.append((i, [float(z[0]), float(z[1])], self.record_path(z, key), seed))
         fn = functools.partial(_evaluate_task, self.evaluator)
+        _, rest = split_config(self.config)
         for task, outcome in self.executor.map_unordered(fn, tasks):
-            i, z, _ = task
+            i, z, _, _ = task
             if isinstance(outcome, UserError):
                 raise outcome  # bad settings: every point would fail the same way
             if isinstance(outcome, BaseException):  # the worker died, or the executor failed the task
@@ -141,16 +163,21 @@ class EvaluationRunner:
             record["z"] = z
             self.n_simulated += 1
             if record.get("transient"):
-                self._consecutive_failures += 1
                 self.store.log_failure(keys[i], record["reason"])
-                print(f"warning: evaluation at z = {z} failed: {record['reason']}", file=sys.stderr)
+            else:
+                self.store.put(keys[i], record, config=rest, if_exists="skip")
+            out[i] = (record, False)
+            if on_result is not None:
+                on_result()
+        for i in sorted(keys):  # failures in input order: the same stop whatever finished first
+            record = out[i][0]  # type: ignore[index]
+            if record.get("transient"):
+                self._consecutive_failures += 1
+                print(f"warning: evaluation at z = {record['z']} failed: {record['reason']}", file=sys.stderr)
                 if self._consecutive_failures >= MAX_CONSECUTIVE_FAILURES:
                     raise RuntimeError(
                         f"{self._consecutive_failures} evaluations in a row failed; last: {record['reason']}"
                     )
             else:
                 self._consecutive_failures = 0
-                seed, rest = split_config(self.config)
-                self.store.put(keys[i], record, config=rest, if_exists="skip")
-            out[i] = (record, False)
         return [o for o in out if o is not None]

@@ -269,6 +269,11 @@ class FunctionEvaluator:
     stand-in in the store; the functions must be module-level to be picklable for worker
     processes. ``calls_path`` (optional) gets one line appended per call, so tests can
     count calls across processes and interrupted runs.
+
+    ``noise_std`` > 0 makes it a noisy stand-in, like a pour: ``phi`` gets Gaussian noise of that
+    std and ``Z`` of ``noise_std * Z_REF / PHI_REF`` (the same relative size), drawn from a
+    generator seeded by ``seed`` and the bits of z, so a (z, seed) pair always gives the same
+    value and another seed another draw (as a pour's seed gives another packing).
     """
 
     name: str = "bump"
@@ -276,9 +281,14 @@ class FunctionEvaluator:
     Z_fn: Callable[[np.ndarray], float] = bump_coordination
     invalid: Callable[[np.ndarray], str | None] | None = None
     calls_path: str | None = None
+    noise_std: float = 0.0
+    seed: int = 0
 
     def config(self) -> dict[str, Any]:
-        return {"kind": "function", "name": self.name}
+        cfg: dict[str, Any] = {"kind": "function", "name": self.name}
+        if self.noise_std > 0:
+            cfg.update(noise_std=float(self.noise_std), seed=int(self.seed))
+        return cfg
 
     def __call__(self, z: np.ndarray, record_path: str | None = None) -> dict[str, Any]:
         z = np.asarray(z, dtype=np.float64)
@@ -291,7 +301,25 @@ class FunctionEvaluator:
                 from warpgrain.shape.grain import ShapeError
 
                 raise ShapeError(reason)
-        return {"phi": float(self.phi_fn(z)), "Z": float(self.Z_fn(z))}
+        phi, coord = float(self.phi_fn(z)), float(self.Z_fn(z))
+        if self.noise_std > 0:
+            bits = np.frombuffer(np.ascontiguousarray(z).tobytes(), dtype=np.uint32).tolist()
+            e = np.random.default_rng([int(self.seed) & 0xFFFFFFFF, *bits]).standard_normal(2)
+            phi += float(self.noise_std * e[0])
+            coord += float(self.noise_std * Z_REF / PHI_REF * e[1])
+        return {"phi": phi, "Z": coord}
+
+
+def with_seed(evaluator: Evaluator, seed: int) -> Evaluator:
+    """The same evaluator pouring with another ``seed`` (a repeat of a point: another packing).
+
+    Evaluators with a ``seed`` field (`PackingEvaluator`, `FunctionEvaluator`) get a copy with it
+    replaced; one without a seed is returned as is (its repeats give the same value)."""
+    import dataclasses
+
+    if dataclasses.is_dataclass(evaluator) and any(f.name == "seed" for f in dataclasses.fields(evaluator)):
+        return dataclasses.replace(evaluator, seed=int(seed))  # type: ignore[type-var]
+    return evaluator
 
 
 @dataclass(frozen=True)

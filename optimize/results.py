@@ -60,6 +60,39 @@ def best_entry(history: list[dict[str, Any]]) -> dict[str, Any] | None:
     return best
 
 
+def mean_interval(values: list[float]) -> dict[str, Any]:
+    """``mean``, ``std`` (ddof 1), ``n``, ``sem`` (std / sqrt(n)), ``ci95_half`` and ``ci95``
+    ([lo, hi]) of a sample: the 95 % Student-t interval of its mean, t(0.975, n - 1) * sem.
+
+    One value: std, sem and the interval are None (one pour says nothing about its scatter);
+    none: mean is None too."""
+    v = np.asarray(values, dtype=np.float64)
+    n = int(v.size)
+    out: dict[str, Any] = {"mean": float(v.mean()) if n else None, "std": None, "n": n, "sem": None,
+                           "ci95_half": None, "ci95": None}
+    if n > 1:
+        from scipy.stats import t as student_t
+
+        std = 0.0 if np.ptp(v) == 0 else float(v.std(ddof=1))  # identical values: exactly 0
+        sem = std / math.sqrt(n)
+        half = float(student_t.ppf(0.975, n - 1)) * sem
+        out.update(std=std, sem=sem, ci95_half=half, ci95=[out["mean"] - half, out["mean"] + half])
+    return out
+
+
+def pooled_std(groups: list[list[float]]) -> tuple[float | None, int]:
+    """(std pooled over the groups with 2 or more values, its degrees of freedom sum(n_k - 1)):
+    the within-group scatter when every group has the same spread (one shape per group, the pours'
+    noise the same for all). None and 0 when no group has 2 values."""
+    ss, dof = 0.0, 0
+    for g in groups:
+        if len(g) > 1:
+            a = np.asarray(g, dtype=np.float64)
+            ss += float(((a - a.mean()) ** 2).sum())
+            dof += len(g) - 1
+    return (math.sqrt(ss / dof) if dof else None), dof
+
+
 def write_best_grain(path: str, record: dict[str, Any] | None) -> str | None:
     """Write the best point's grain polygon (if its record has one) as a polygon CSV; return the path."""
     if not record or not record.get("vertices"):

@@ -48,7 +48,7 @@ def test_search_finds_the_known_optimum_of_a_test_function(tmp_path):
     sources = [e["source"] for e in res["history"]]
     assert sources[:5] == ["sobol"] * 5 and sources.count("gp") >= 10
     # result.json counts where the points came from, as the history says
-    assert res["n_by_source"] == {src: sources.count(src) for src in ("sobol", "gp", "random")}
+    assert res["n_by_source"] == {src: sources.count(src) for src in ("sobol", "gp", "repeat", "random")}
     assert sum(res["n_by_source"].values()) == res["evaluations"]
     assert res["n_by_source"]["sobol"] == res["n_init"]
     assert np.hypot(*(np.array(res["surrogate_best"]["z"]) - BUMP_ARGMAX)) < 0.3
@@ -224,7 +224,11 @@ def test_result_json_and_the_search_recording(tmp_path):
     for k in ("best_z", "best_value", "history", "evaluations"):
         assert k in on_disk
     assert on_disk["evaluations"] == 7 and on_disk["finished"] is True
-    assert on_disk["best_value"] == max(e["value"] for e in on_disk["history"])
+    # the best is the evaluated point of largest posterior mean; its value, the mean of its pours
+    assert on_disk["best"]["selected_by"] == "posterior mean"
+    at_best = [e["value"] for e in on_disk["history"] if e["z"] == on_disk["best_z"]]
+    assert on_disk["best_value"] == pytest.approx(np.mean(at_best), rel=1e-12)
+    assert on_disk["best_observed"]["value"] == max(e["value"] for e in on_disk["history"])
     assert len(on_disk["best_z_L"]) == 20 and on_disk["best_z_L"][1] == -4.0
     assert on_disk["best_z_L"][2:4] == on_disk["best_z"] and res["best_z"] == on_disk["best_z"]
     rec = read_recording(res["paths"]["recording"])
@@ -293,3 +297,101 @@ def test_bad_objective_weight_and_budget_are_user_errors(tmp_path):
     with pytest.raises(UserError, match="bounds"):
         check_bounds(np.array([[-4.0, 4.0], [-4.0, np.inf]]))
     assert parse_bounds("-4,4").tolist() == [[-4, 4], [-4, 4]]
+
+
+# =============================================================================== noise (issue 16)
+NOISE = 0.01
+"""Pour-to-pour std of the noisy stand-in (phi units; a 150-grain pour scatters by about 0.02)."""
+
+
+def sleepy_phi(z: np.ndarray) -> float:
+    # A random sleep (the OS's entropy, not a seed): the order in which two workers finish varies.
+    import random
+    import time
+
+    time.sleep(random.SystemRandom().uniform(0.0, 0.25))
+    return bump_phi(z)
+
+
+def test_proposals_and_best_do_not_depend_on_worker_timing(tmp_path):
+    # Two spawned workers whose evaluations finish in random order, against one worker in order:
+    # the same proposals (repeats and their seeds included), values, best and re-measurement.
+    ev = FunctionEvaluator(name="bump-sleepy", phi_fn=sleepy_phi, noise_std=NOISE)
+    c = dict(budget=10, batch=2, seed=3, incumbent_pours=2, remeasure=2, **FAST)
+    a = run_search(ev, cfg(**c), str(tmp_path / "serial"), record=False)
+    b = run_search(ev, cfg(**c), str(tmp_path / "two"), workers=2, record=False)
+
+    def trace(r):
+        return [(e["z"], e["value"], e["seed"], e["source"]) for e in r["history"]]
+
+    assert trace(a) == trace(b)
+    assert "repeat" in [e["source"] for e in a["history"]]  # the noisy path was taken
+    assert (a["best_z"], a["best_value"]) == (b["best_z"], b["best_value"])
+    assert [r["values"] for r in a["remeasured"]] == [r["values"] for r in b["remeasured"]]
+
+
+def test_the_best_is_re_measured_with_fresh_seeds_and_reported_with_its_error_bar(tmp_path):
+    from scipy.stats import t as student_t
+
+    from optimize.search import pour_seed
+
+    ev = FunctionEvaluator(name="bump-noisy", noise_std=NOISE)
+    c = cfg(budget=9, seed=2, incumbent_pours=2, remeasure=4, remeasure_points=2, **FAST)
+    res = run_search(ev, c, str(tmp_path), record=False)
+    best, rm = res["best"], res["remeasured"]
+    # the best is the point of largest posterior mean (not the luckiest pour), re-measured first
+    assert best["selected_by"] == "posterior mean" and rm[0]["z"] == best["z"] == res["best_z"]
+    assert rm[0]["posterior_mean"] >= rm[1]["posterior_mean"] and rm[0]["z"] != rm[1]["z"]
+    # fresh seeds: none of them poured anything during the search; the same four for both points
+    search_seeds = {e["seed"] for e in res["history"]}
+    assert rm[0]["seeds"] == rm[1]["seeds"] == res["seeds"]["remeasure"]
+    assert len(set(rm[0]["seeds"])) == 4 and not set(rm[0]["seeds"]) & search_seeds
+    assert res["seeds"]["remeasure"] == [pour_seed(2, "remeasure", j) for j in range(4)]
+    # each value is that seed's pour of that point
+    for r in rm:
+        expect = [FunctionEvaluator(name="bump-noisy", noise_std=NOISE, seed=s)(np.array(r["z"]))["phi"]
+                  for s in r["seeds"]]
+        assert r["values"] == expect
+    # mean, std (ddof 1), n and the 95 % t-interval of the mean; best_value is the re-measured mean
+    v = np.array(rm[0]["values"])
+    half = student_t.ppf(0.975, 3) * v.std(ddof=1) / 2.0
+    assert rm[0]["n"] == 4 and rm[0]["mean"] == pytest.approx(v.mean(), rel=1e-12)
+    assert rm[0]["std"] == pytest.approx(v.std(ddof=1), rel=1e-12)
+    assert rm[0]["ci95_half"] == pytest.approx(half, rel=1e-9)
+    assert rm[0]["ci95"] == pytest.approx([v.mean() - half, v.mean() + half], rel=1e-12)
+    assert res["best_value"] == best["value"] == rm[0]["mean"] and best["value_source"] == "remeasured"
+    assert best["remeasured"]["ci95_half"] == rm[0]["ci95_half"]
+    d = rm[1]["difference_to_best"]
+    assert d["mean"] == pytest.approx(rm[0]["mean"] - rm[1]["mean"], rel=1e-12) and d["ci95_half"] > 0
+    # the re-measured pours are stored: a rerun pours nothing
+    again = run_search(ev, c, str(tmp_path), record=False)
+    assert again["n_simulated"] == 0 and again["remeasured"] == rm
+
+
+def test_a_noise_aware_fit_recovers_the_noise_of_a_noisy_stand_in():
+    from optimize.space import S_BOUNDS
+    from optimize.surrogate import fit_surrogate, noise_std
+
+    ratios = []
+    for k in range(5):
+        rng = np.random.default_rng(k)
+        X = rng.uniform(-4.0, 4.0, (24, 2))
+        X = np.vstack([X, X[:6]])  # 6 points poured twice, as the search repeats its incumbents
+        Y = np.array([bump_phi(x) for x in X]) + NOISE * rng.standard_normal(len(X))
+        ratios.append(noise_std(fit_surrogate(X, Y, S_BOUNDS, seed=0)) / NOISE)
+        if k == 0:  # a fixed noise level is used as given
+            fixed = fit_surrogate(X, Y, S_BOUNDS, seed=0, noise_var=NOISE**2)
+            assert noise_std(fixed) == pytest.approx(NOISE, rel=1e-6)
+    # 30 pours estimate a std to about 15 %: each fit within a factor 1.6, their median within 25 %
+    assert all(0.6 < r < 1.6 for r in ratios), ratios
+    assert 0.75 < float(np.median(ratios)) < 1.25, ratios
+    # a noise-free surface fits with (almost) no noise
+    X = np.random.default_rng(9).uniform(-4.0, 4.0, (20, 2))
+    clean = fit_surrogate(X, np.array([bump_phi(x) for x in X]), S_BOUNDS, seed=0)
+    assert noise_std(clean) < 0.1 * NOISE
+
+
+def test_remeasure_settings_are_user_errors(tmp_path):
+    for field, value in (("remeasure", -1), ("remeasure_points", 0), ("incumbent_pours", 0)):
+        with pytest.raises(UserError, match=f"--{field.replace('_', '-')} must be an integer"):
+            run_search(FunctionEvaluator(), cfg(budget=3, **{field: value}), str(tmp_path))

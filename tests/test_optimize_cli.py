@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from optimize.__main__ import main
+from optimize.__main__ import DEFAULT_REMEASURE, DEFAULT_REMEASURE_POINTS, main
 
 
 @pytest.mark.parametrize(
@@ -33,6 +33,12 @@ from optimize.__main__ import main
         (["--preset", "slow"], "unknown --preset 'slow'"),
         (["--weights", "/nonexistent/vae.pt"], "VAE bundle not found"),
         (["--frobnicate"], "unrecognized arguments: --frobnicate"),
+        (["--remeasure", "-1"], "--remeasure must be an integer >= 0"),
+        (["--remeasure", "two"], "invalid int value"),
+        (["--remeasure-points", "0"], "--remeasure-points must be an integer >= 1"),
+        (["--incumbent-pours", "0"], "--incumbent-pours must be an integer >= 1"),
+        (["--stand-in", "--stand-in-noise", "nan"], "--stand-in-noise must be a number >= 0"),
+        (["--stand-in", "--stand-in-noise", "-0.1"], "--stand-in-noise must be a number >= 0"),
     ],
 )
 def test_bad_input_is_one_line_on_stderr_and_exit_2(argv, match, capsys, tmp_path):
@@ -64,12 +70,33 @@ def test_stand_in_run_writes_result_json_and_says_where_things_are(tmp_path, cap
     printed = capsys.readouterr().out
     res = json.loads((out / "result.json").read_text())
     assert res["objective"] == "Z" and res["evaluations"] == 7 == len(res["history"])
-    assert res["best_value"] == max(e["value"] for e in res["history"])
     assert len(res["best_z"]) == 2 and all(-4 <= v <= 4 for v in res["best_z"])
     assert str(out / "search.rrd") in printed and str(out / "result.json") in printed
-    assert f"best Z = {res['best_value']:.4g}" in printed
+    # the default re-measures the best; a noise-free stand-in repeats its value
+    rm = res["remeasured"]
+    assert [r["n"] for r in rm] == [DEFAULT_REMEASURE] * DEFAULT_REMEASURE_POINTS
+    assert rm[0]["z"] == res["best_z"]
+    assert res["best_value"] == rm[0]["mean"] and rm[0]["std"] == 0.0
+    line = f"best Z = {res['best_value']:.4g} +- 0 (95 %; mean of {DEFAULT_REMEASURE} fresh-seed pours"
+    assert line in printed
     # The same command again resumes: nothing is evaluated twice.
     main([*argv, "--out", str(out)])
     again = json.loads((out / "result.json").read_text())
-    assert again["n_simulated"] == 0 and again["n_cached"] == 7
+    assert again["n_simulated"] == 0 and again["n_cached"] == 7 + DEFAULT_REMEASURE_POINTS * DEFAULT_REMEASURE
     assert [e["z"] for e in again["history"]] == [e["z"] for e in res["history"]]
+
+
+def test_noisy_stand_in_run_prints_the_error_bar_and_the_noise(tmp_path, capsys):
+    out = tmp_path / "run"
+    argv = ["--stand-in", "--stand-in-noise", "0.01", "--budget", "8", "--remeasure", "3",
+            "--remeasure-points", "2", "--workers", "1"]
+    main([*argv, "--no-progress", "--out", str(out)])
+    printed = capsys.readouterr().out
+    res = json.loads((out / "result.json").read_text())
+    best = res["best"]
+    assert best["value_source"] == "remeasured" and best["remeasured"]["n"] == 3
+    half = best["remeasured"]["ci95_half"]
+    assert half > 0
+    assert f"best phi = {best['value']:.4g} +- {half:.4g} (95 %; mean of 3 fresh-seed pours" in printed
+    assert "pour-to-pour noise" in printed and "runner-up at" in printed
+    assert res["evaluator"] == {"kind": "function", "name": "bump", "noise_std": 0.01, "seed": 0}

@@ -81,6 +81,10 @@ def test_real_search_with_the_shipped_vae(tmp_path):
             "1",
             "--t-max",
             "4",
+            "--remeasure",
+            "2",
+            "--remeasure-points",
+            "1",
             "--out",
             str(tmp_path),
             "--no-progress",
@@ -90,3 +94,9 @@ def test_real_search_with_the_shipped_vae(tmp_path):
     assert res["evaluations"] == 2 and res["evaluator"]["kind"] == "vae-pluviation"
     rrds = [e["rrd"] for e in res["history"] if e["valid"]]
     assert all(os.path.getsize(p) > 0 for p in rrds)
+    # the best point, re-measured: two more pours of it with seeds the search did not use
+    if res["best"] is not None:
+        rm = res["remeasured"][0]
+        assert rm["z"] == res["best_z"] and rm["n"] + rm["failed"] == 2
+        assert not set(res["seeds"]["remeasure"]) & {e["seed"] for e in res["history"]}
+        assert all(os.path.getsize(p) > 0 for p in rm["rrd"])
