@@ -9,10 +9,10 @@ from warpgrain.sim import Box, Model, Solver, get_preset
 from warpgrain.sim.scenes import disk_grain, pluviation, rectangle_grain, scene
 
 
-def small_pour(mat, shapes=None, n=40, speed=5.0, **model_kw):
+def small_pour(mat, shapes=None, n=40, speed=5.0, seed=2, **model_kw):
     """A short pour, slow enough that no step is sub-stepped (so chunking cannot matter)."""
     shapes = shapes or [disk_grain(1.0, n_nodes=48)]
-    model, state = pluviation(shapes, n, box=Box(20.0, 60.0), seed=2, params=mat, per_row=7,
+    model, state = pluviation(shapes, n, box=Box(20.0, 60.0), seed=seed, params=mat, per_row=7,
                               spacing=2.5, speed=speed)
     if model_kw:
         model = Model(model.grain_types, model.type_of_grain, mat, box=model.box, **model_kw)
@@ -104,12 +104,97 @@ def test_stencil_cache_changes_no_bit_and_saves_level_set_samples():
     shapes = [Grain.from_polygon(c_shape(0.8, 0.5), n_nodes=60),
               Grain.from_polygon(ellipse(1.15, 0.5, n=400), n_nodes=48), disk_grain(0.9, n_nodes=40)]
     out, samples = [], []
-    for spec in (set(SPECIALISATIONS) - {"stencil_cache"}, True):
+    for spec in (set(SPECIALISATIONS) - {"stencil_cache", "node_lists"}, {*SPECIALISATIONS} - {"node_lists"}):
         model, state = small_pour(get_preset("fast"), shapes=shapes, n=36, specialise=spec)
-        assert model.stencil_cache is (spec is True)
+        assert model.stencil_cache is ("stencil_cache" in spec)
         report = Solver(model).run(state, max_steps=5000, until_rest=False)
         assert report.contacts > 10
         out.append(state.numpy())
         samples.append(report.ls_samples)
     assert same(out[0], out[1])
     assert samples[1] < 0.97 * samples[0]
+
+
+def mixed_shapes():
+    """Non-convex (C), elongated (ellipse) and round grains: two-hump, curved and flat contacts."""
+    from shape_cases import c_shape, ellipse
+
+    from warpgrain.shape.grain import Grain
+
+    return [Grain.from_polygon(c_shape(0.8, 0.5), n_nodes=60),
+            Grain.from_polygon(ellipse(1.15, 0.5, n=400), n_nodes=48), disk_grain(0.9, n_nodes=40)]
+
+
+def without(name):
+    from warpgrain.sim.model import SPECIALISATIONS
+
+    return set(SPECIALISATIONS) - {name}
+
+
+@pytest.mark.parametrize("seed", [2, 7])
+def test_node_lists_change_no_bit_along_a_frictional_pour(seed):
+    """Candidate-node lists ("node_lists": each listed pair scans only the node ranges that can
+    reach the other grain's screen before the next neighbour-list build, `kernels.pair_nodes`) see
+    the same candidates in the same order as the scan of every node chunk near the other grain, so
+    a frictional pour of rotating non-convex and elongated grains takes the same steps bit for bit
+    (not merely within float32 rounding: the same arithmetic on the same nodes), with fewer node
+    checks."""
+    out, checks = [], []
+    for spec in (without("node_lists"), True):
+        model, state = small_pour(get_preset("fast"), shapes=mixed_shapes(), n=36, seed=seed, specialise=spec)
+        assert model.node_lists is (spec is True)
+        report = Solver(model).run(state, max_steps=5000, until_rest=False)
+        assert report.contacts > 10 and report.pair_rebuilds > 20
+        out.append(state.numpy())
+        checks.append(report.node_checks)
+    assert same(out[0], out[1])
+    assert checks[1] < 0.8 * checks[0]
+
+
+def test_node_lists_change_no_bit_on_a_settled_packing():
+    """On a settled pile the lists give the full narrowphase's contact forces bit for bit, from a
+    fresh list and along 2000 steps of one built with the skin."""
+    mat = get_preset("fast").replace(global_damping=5.0, rest_time=0.2)
+    model, state = small_pour(mat, shapes=mixed_shapes(), n=36, seed=3)
+    assert Solver(model).run(state, t_max=30.0, until_rest=True).at_rest
+    snap = state.numpy()
+    forces, out, checks = [], [], []
+    for spec in (without("node_lists"), True):
+        model = Model(model.grain_types, model.type_of_grain, mat, box=model.box, specialise=spec)
+        st = model.state(snap["positions"], snap["angles"], snap["velocities"], snap["omegas"])
+        solver = Solver(model)
+        f0 = solver.contact_forces(st)
+        report = solver.run(st, max_steps=2000, until_rest=False)
+        assert report.contacts > 30
+        forces.append((*f0, *solver.contact_forces(st)))
+        out.append(st.numpy())
+        checks.append(report.node_checks)
+    assert all(np.array_equal(a, b) for a, b in zip(*forces, strict=True))
+    assert np.count_nonzero(forces[0][0]) > 40
+    assert same(out[0], out[1])
+    assert checks[1] < 0.8 * checks[0]
+
+
+def test_node_lists_hold_a_fast_spinning_elongated_grain():
+    """The lists are guaranteed under rotation too: a boundary point moves by |dx| + |dtheta| r, and
+    that is what triggers a rebuild (STAT_DISP). An ellipse spinning at 20 rad/s in place beside a
+    disk starts with its flat side 0.7 m from it (no node of either within the lists' reach) and
+    sweeps its tip into it within 0.08 s: a translational skin rule never rebuilds (the centres do
+    not move) and the tip would pass through the disk unseen; here it strikes it exactly as the
+    full narrowphase has it."""
+    from shape_cases import ellipse
+
+    from warpgrain.shape.grain import Grain
+
+    shapes = [Grain.from_polygon(ellipse(1.15, 0.4, n=400), n_nodes=48), disk_grain(0.9, n_nodes=40)]
+    mat = get_preset("fast").replace(gravity=0.0)
+    out = []
+    for spec in (without("node_lists"), True):
+        model = Model(shapes, [0, 1], mat, specialise=spec)
+        state = model.state(np.array([[0.0, 0.0], [0.0, 2.0]]), np.zeros(2), np.zeros((2, 2)),
+                            np.array([20.0, 0.0]))
+        report = Solver(model).run(state, t_max=0.15, until_rest=False)
+        assert report.contact_patches > 0 and report.pair_rebuilds > 5
+        out.append(state.numpy())
+    assert np.hypot(*out[1]["velocities"][1]) > 1.0  # the disk was struck
+    assert same(out[0], out[1])

@@ -35,12 +35,16 @@ LS_ERR_SAFETY = 1.5
 """Factor on the sampled bound of the bilinear level-set error used to screen nodes (the bound is
 a maximum over a sub-grid, so the true maximum can be a little larger)."""
 
-SPECIALISATIONS = ("frictionless", "single_type", "no_sleep", "stencil_cache")
+SPECIALISATIONS = ("frictionless", "single_type", "no_sleep", "stencil_cache", "node_lists")
 """Kernel specialisations a scene gets where it allows them: "frictionless" (mu = 0: no tangential
 history), "single_type" (one shape: one level set, no per-grain type lookups), "no_sleep"
 (`SolverSettings.sleep_speed` = 0: no sleep code compiled in), "stencil_cache" (every scene: a contact
 patch's refinement stencil reuses the exact distances its node scan computed, instead of
-evaluating all five nodes again)."""
+evaluating all five nodes again), "node_lists" (every scene: each listed pair keeps, from the
+neighbour-list build, the ranges of nodes of either grain that can come near the other's surface
+before the next build, `kernels.pair_nodes`, and the narrowphase scans only those instead of
+every node chunk that meets the other grain's bounding circle). Both change no bit of a result
+(tests/test_sim_skip.py)."""
 
 
 def init_warp() -> None:
@@ -127,6 +131,24 @@ def facet_sagitta(vertices: np.ndarray, smooth_turn: float = 0.3) -> float:
     return float(np.max(length * (t0 + t1) / 16.0, where=smooth, initial=0.0))
 
 
+def _levelset_slope_and_floor(values: np.ndarray, spacing: float) -> tuple[float, float]:
+    """(slope bound, floor) of a level-set grid ``values`` (ny, nx) m at ``spacing`` m, for the
+    candidate-node lists (`kernels.pair_nodes`). Slope: the largest |gradient| the bilinear
+    interpolant can have in a cell where it is positive somewhere (per cell, sqrt(max |x step|^2 +
+    max |y step|^2) / spacing: ~1 for a distance field, up to sqrt 2 on a medial axis, which
+    outside a grain only concave parts have), times 1 + 1e-4 for rounding. Floor: the smallest value
+    on the grid's border, below which nothing outside the grid can be."""
+    dx = np.abs(np.diff(values, axis=1)) / spacing
+    dy = np.abs(np.diff(values, axis=0)) / spacing
+    gx = np.maximum(dx[:-1, :], dx[1:, :])
+    gy = np.maximum(dy[:, :-1], dy[:, 1:])
+    top = np.maximum.reduce([values[:-1, :-1], values[1:, :-1], values[:-1, 1:], values[1:, 1:]])
+    slope = np.sqrt(gx**2 + gy**2)[top > 0.0]
+    lip = (float(slope.max()) if slope.size else 1.0) * (1.0 + 1e-4)
+    floor = float(min(values[0].min(), values[-1].min(), values[:, 0].min(), values[:, -1].min()))
+    return max(lip, 1.0), floor
+
+
 def _chunks(n_nodes: int) -> list[tuple[int, int]]:
     """Split nodes 0..n-1 into ~sqrt(n) runs of consecutive nodes, each ~sqrt(n) long."""
     size = int(min(16, max(4, round(math.sqrt(n_nodes)))))
@@ -157,7 +179,9 @@ class Model:
       ``t_poly_count`` (T,) int32, ``poly_v`` (P,) vec2 m (polygon, counter-clockwise, local frame),
       ``poly_vn`` (P,) vec2 (vertex pseudonormals), ``t_e_start``, ``t_e_nx`` (T,) int32 and
       ``ls_e_start``, ``ls_e_count`` (E,) int32 (candidate-edge ranges per cell of a grid
-      `kernels.EDGE_SUB` x finer than the level set).
+      `kernels.EDGE_SUB` x finer than the level set). Candidate-node lists (`kernels.pair_nodes`):
+      ``t_ls_lip`` (T,) (bound on the bilinear level set's slope where it is positive) and
+      ``t_ls_floor`` (T,) m (its smallest value on the grid's border).
     - ``grains`` (kernels.Grains): ``type`` (n,) int32, ``mass`` (n,) kg, ``inv_mass`` (n,) 1/kg,
       ``inertia`` (n,) kg m^2, ``inv_inertia`` (n,) 1/(kg m^2), ``radius`` (n,) m, ``d_eq`` (n,) m.
       Masses are per unit depth: density * area, density * polar moment of area.
@@ -218,7 +242,9 @@ class Model:
         # grains at rest sleep only where the preset's solver settings ask for it (sleep_speed > 0)
         self.sleeping: bool = self.preset.solver.sleep_speed > 0.0 or "no_sleep" not in spec
         self.stencil_cache: bool = "stencil_cache" in spec
-        self.k = kn.get_kernels(dtype, self.frictional, self.single_type, self.sleeping, self.stencil_cache)
+        self.node_lists: bool = "node_lists" in spec
+        self.k = kn.get_kernels(dtype, self.frictional, self.single_type, self.sleeping, self.stencil_cache,
+                                self.node_lists)
         self.np_float = np.float32 if dtype == "float32" else np.float64
         self._build_types()
         self._build_grains()
@@ -232,6 +258,7 @@ class Model:
         radius, h_node, ls_start, ls_nx, ls_ny, ls_origin, ls_inv_h = [], [], [], [], [], [], []
         nodes, weights, c_center, c_radius, c_begin, c_end, ls_values = [], [], [], [], [], [], []
         poly_start, poly_count, poly_v, poly_vn, e_start, e_count, ls_err = [], [], [], [], [], [], []
+        ls_lip, ls_floor = [], []
         sagitta: list[float] = []
         e_off: list[int] = []
         e_nx: list[int] = []
@@ -294,6 +321,9 @@ class Model:
             ls_origin.append(np.asarray(ls.origin, dtype=np.float64))
             ls_inv_h.append(1.0 / ls.spacing)
             ls_values.append(np.asarray(ls.values, dtype=np.float64).ravel())
+            lip, floor = _levelset_slope_and_floor(np.asarray(ls.values, dtype=np.float64), ls.spacing)
+            ls_lip.append(lip)
+            ls_floor.append(floor)
             n_off += n
             c_off += len(chunks)
             l_off += nx * ny
@@ -344,6 +374,8 @@ class Model:
         geo.t_e_nx = i32(e_nx)
         geo.ls_e_start = i32(np.concatenate(e_start))
         geo.ls_e_count = i32(np.concatenate(e_count))
+        geo.t_ls_lip = fl(ls_lip)
+        geo.t_ls_floor = fl(ls_floor)
         self.type_ls_error: np.ndarray = np.asarray(ls_err)
         """(T,) float64, m: bound on the bilinear level-set error near each type's surface (the
         engine uses the exact polygon distance there; this only screens far nodes)."""

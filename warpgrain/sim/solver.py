@@ -17,9 +17,11 @@ per-step work. After each chunk the host reads ~10 numbers (the monitor) and dec
   ``rest_speed``, and the rms speed too, at every check for at least ``rest_time``; the clock is
   kept on the state, so a run continued by another call goes on counting);
 - neighbour-list rebuild: pairs are listed when their bounding circles come within a skin; the
-  list is rebuilt before any grain can have moved half the skin, predicted as displacement so far
-  + 2 v_max K dt + g (K dt)^2 for the next K steps (speed may double in a collision; twice a free
-  fall from rest). The skin is ``SolverSettings.skin`` bounding radii while grains are slow; a list
+  list is rebuilt before any grain's boundary can have moved half the skin (|dx| + |dtheta| r_bound:
+  the rotation too, which the pairs' candidate-node lists need, `kernels.pair_nodes`), predicted as
+  displacement so far + 2 v_max K dt + g (K dt)^2 for the next K steps (v_max: the fastest
+  boundary point, |v| + |omega| r_bound; speed may double in a collision; twice a free fall from
+  rest). The skin is ``SolverSettings.skin`` bounding radii while grains are slow; a list
   rebuilt while grains fall fast gets a skin that lasts `SKIN_STEPS` steps of the fastest grain
   (up to `MAX_SKIN` radii), so a pour rebuilds every ~5-20 steps instead of every 1-2, and a list
   built that wide is rebuilt at the base skin once the grains have slowed down;
@@ -139,9 +141,10 @@ def plan_chunk(
     ``phase_level``: the finest level whose step the run's time is on (0 on a whole step of ``dt``
     s). ``v_max`` (m/s): the fastest boundary point anywhere. ``v_close[k]``: the fastest approach
     of two boundary points that can meet within 2^k steps of dt (listed pairs and walls,
-    `kernels.closing_speed`; non-decreasing in k). ``disp`` (m): the largest displacement since
-    the list was built with ``skin`` (m). Limits on the chunk: ``steps_left`` steps,
-    ``ticks_left`` and ``ticks_to_callback`` ticks of dt / 2^MAX_SUBSTEP_LEVEL (None: no limit).
+    `kernels.closing_speed`; non-decreasing in k). ``disp`` (m): the largest displacement of a
+    boundary point (|dx| + |dtheta| r_bound) since the list was built with ``skin`` (m). Limits on
+    the chunk: ``steps_left`` steps, ``ticks_left`` and ``ticks_to_callback`` ticks of
+    dt / 2^MAX_SUBSTEP_LEVEL (None: no limit).
 
     - Speed limit: the longest chunk at the coarsest level m >= ``phase_level`` in which no point
       approaching something it can touch within the chunk moves more than ``max_node_move`` per
@@ -447,6 +450,8 @@ class Solver:
                 cs.c_force[b],
                 cs.c_torque[b],
                 cs.c_valid[b],
+                cs.cn_count[b],
+                cs.cn_range[b],
             ],
             device=m.device,
         )
@@ -531,9 +536,11 @@ class Solver:
                 m.grains,
                 m.gravity,
                 s.positions,
+                s.angles,
                 s.velocities,
                 s.omegas,
                 s.contacts.x_ref,
+                s.contacts.a_ref,
                 self._overlap,
                 self._overlap_seen,
                 m.k.F(self.settings.rest_speed),
@@ -644,6 +651,14 @@ class Solver:
             ],
             device=dev,
         )
+        if k.node_lists:
+            wp.launch(
+                k.pair_nodes,
+                dim=cs.pair_i[nb].shape[0],
+                inputs=[m.geometry, m.grains, state.positions, state.rotations, cs.pair_i[nb], cs.pair_j[nb],
+                        cs.pair_count[nb], F(skin), cs.cn_count[nb], cs.cn_range[nb]],
+                device=dev,
+            )
         a = cs.active
         if cs.built:
             wp.launch(
@@ -682,6 +697,7 @@ class Solver:
         cs.built = True
         cs.builds += 1
         wp.copy(cs.x_ref, state.positions)
+        wp.copy(cs.a_ref, state.angles)
         return total
 
     def _grow(self, cs: ContactState, b: int, total: int) -> None:

@@ -30,12 +30,17 @@ class ContactState:
     - sleeping scenes only (else length 0): ``c_force[b]`` (P,) vec2 N/m, force on grain i of a
       pair whose grains both sleep; ``c_torque[b]`` (P,) vec2 N m/m, torques on i and j;
       ``c_valid[b]`` (P,) int32, 1 = cached force valid (evaluated with both asleep).
+    - candidate-node lists ("node_lists" scenes only, else length 0; `kernels.pair_nodes`, rebuilt
+      with the list): ``cn_count[b]`` (P, 2) int32, ranges in use per direction (0: nodes of
+      pair_i in pair_j's level set, 1: the other way round); ``cn_range[b]`` (P, 2, 2 R) int32,
+      [begin, end) local node indices of each range, ascending (R = `kernels.NODE_RANGES`).
 
     Not double-buffered (indexed by grain and wall, never remapped):
     ``w_flags`` (n * W,) int32, ``w_xi`` (n * W, H) m, ``w_pt`` (n * W, H) vec2 m (body frame);
     sleeping scenes only: ``wc_force`` (n,) vec2 N/m, ``wc_torque`` (n,) N m/m, ``wc_valid`` (n,)
     int32, the walls' force on a sleeping grain.
-    ``x_ref``: (n,) vec2d m, positions at the last build (for the skin rule).
+    ``x_ref``: (n,) vec2d m, and ``a_ref``: (n,) float64 rad, positions and angles at the last
+    build (for the skin rule: no boundary point may move more than half the skin before a rebuild).
 
     H = ``history_width``: NS slots for frictional scenes, 0 for frictionless ones (which carry no
     tangential history).
@@ -74,8 +79,10 @@ class ContactState:
         self.wc_torque = wp.zeros(nc, dtype=F, device=dev)
         self.wc_valid = wp.zeros(nc, dtype=wp.int32, device=dev)
         self.x_ref = wp.zeros(n, dtype=wp.vec2d, device=dev)
+        self.a_ref = wp.zeros(n, dtype=wp.float64, device=dev)
 
-    PAIR_ARRAYS = ("pair_i", "pair_j", "h_flags", "h_xi", "h_pt", "c_force", "c_torque", "c_valid")
+    PAIR_ARRAYS = ("pair_i", "pair_j", "h_flags", "h_xi", "h_pt", "c_force", "c_torque", "c_valid",
+                   "cn_count", "cn_range")
     """The per-pair arrays of a buffer (capacity P each)."""
 
     def resize(self, b: int, capacity: int) -> None:
@@ -94,6 +101,9 @@ class ContactState:
         self.c_force[b] = wp.zeros(nc, dtype=V2, device=dev)
         self.c_torque[b] = wp.zeros(nc, dtype=V2, device=dev)
         self.c_valid[b] = wp.zeros(nc, dtype=wp.int32, device=dev)
+        nl = cap if m.k.node_lists else 0
+        self.cn_count[b] = wp.zeros((nl, 2), dtype=wp.int32, device=dev)
+        self.cn_range[b] = wp.zeros((nl, 2, 2 * kn.NODE_RANGES), dtype=wp.int32, device=dev)
         self.capacity = max(a.shape[0] for a in self.pair_i if a is not None)
 
     @staticmethod
@@ -115,7 +125,7 @@ class ContactState:
         c.__dict__.update(self.__dict__)
         for key in ("pair_count", "offsets", "counts", *self.PAIR_ARRAYS):
             setattr(c, key, [wp.clone(a) for a in getattr(self, key)])
-        for key in ("w_flags", "w_xi", "w_pt", "wc_force", "wc_torque", "wc_valid", "x_ref"):
+        for key in ("w_flags", "w_xi", "w_pt", "wc_force", "wc_torque", "wc_valid", "x_ref", "a_ref"):
             setattr(c, key, wp.clone(getattr(self, key)))
         return c
 
