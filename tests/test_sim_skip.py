@@ -176,12 +176,13 @@ def test_node_lists_change_no_bit_on_a_settled_packing():
 
 
 def test_node_lists_hold_a_fast_spinning_elongated_grain():
-    """The lists are guaranteed under rotation too: a boundary point moves by |dx| + |dtheta| r, and
-    that is what triggers a rebuild (STAT_DISP). An ellipse spinning at 20 rad/s in place beside a
+    """The lists are guaranteed under rotation too: a pair uses them only while its grains have moved
+    and turned by at most the skin (|dx| + |dtheta| r each, since the build), which the neighbour
+    list's translational skin rule does not see. An ellipse spinning at 20 rad/s in place beside a
     disk starts with its flat side 0.7 m from it (no node of either within the lists' reach) and
-    sweeps its tip into it within 0.08 s: a translational skin rule never rebuilds (the centres do
-    not move) and the tip would pass through the disk unseen; here it strikes it exactly as the
-    full narrowphase has it."""
+    sweeps its tip into it within 0.08 s without the list being rebuilt (the centres do not move):
+    with lists that ignored the turn the tip would pass through the disk unseen; here it strikes
+    it exactly as the full narrowphase has it."""
     from shape_cases import ellipse
 
     from warpgrain.shape.grain import Grain
@@ -194,7 +195,7 @@ def test_node_lists_hold_a_fast_spinning_elongated_grain():
         state = model.state(np.array([[0.0, 0.0], [0.0, 2.0]]), np.zeros(2), np.zeros((2, 2)),
                             np.array([20.0, 0.0]))
         report = Solver(model).run(state, t_max=0.15, until_rest=False)
-        assert report.contact_patches > 0 and report.pair_rebuilds > 5
+        assert report.contact_patches > 0
         out.append(state.numpy())
     assert np.hypot(*out[1]["velocities"][1]) > 1.0  # the disk was struck
     assert same(out[0], out[1])

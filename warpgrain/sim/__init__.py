@@ -57,12 +57,13 @@ Other scenes (`warpgrain.sim.scenes`): ``scene`` (anything), ``drop``, ``incline
 Method (the paper's Sect. 3; Kawamoto et al. 2016). Each grain is rigid (x, y, angle; v, omega)
 and carries its type's boundary nodes; each type has one signed-distance level set (negative
 inside). Broadphase: a cell grid on bounding circles (counting sort), with a skin so the pair list
-is rebuilt only every few tens of steps (before any grain's boundary, |dx| + |dtheta| r, can have
-moved half the skin). Narrowphase: the nodes of grain a are sampled in grain b's level set by
-bilinear interpolation, and the other way round; only a pair's candidate nodes are scanned (listed
-with the pair: the node ranges that can come within the contact band of b's surface before the
-next rebuild, by the skin and the level set's slope), and nodes outside b's bounding circle are
-skipped first; the result is the same, bit for bit, as scanning every node.
+is rebuilt only every few tens of steps. Narrowphase: the nodes of grain a are sampled in grain
+b's level set by bilinear interpolation, and the other way round; only a pair's candidate nodes are
+scanned (listed with the pair: the node ranges that can come within the contact band of b's surface
+while neither grain moves or turns by more than the skin, |dx| + |dtheta| r, by the skin and the
+level set's slope; checked per pair, and past it the pair scans every node chunk that meets b's
+bounding circle), and nodes outside b's bounding circle are skipped first; the result is the same,
+bit for bit, as scanning every node.
 
 What the narrowphase sees is the polygon (issue 13). The bilinear grid errs by ~h^2 / (8 r) on a
 surface of radius of curvature r (4e-4 m for the area-6 m^2 disk at h = d/40), more than the static

@@ -7,17 +7,18 @@ per-grain type and a scene without sleep compiles no sleep code. Each kernel doe
 
 - broadphase (run on neighbour-list rebuilds only): ``grid_assign`` -> scan -> ``grid_scatter``
   -> ``pair_count`` -> scan -> ``pair_fill`` -> ``pair_nodes`` -> ``remap_history``. Pairs are
-  grains whose bounding circles come closer than a skin; the list is reused until some grain's
-  boundary may have moved half the skin (|dx| + |dtheta| r_bound, STAT_DISP). A grain's partners
-  are listed in ascending order, so forces are summed in the same order however the list was
-  built: results do not depend on when it is rebuilt. ``pair_nodes`` ("node_lists" scenes: all by
-  default) gives each listed pair its candidate nodes: up to `NODE_RANGES` ranges of consecutive
-  nodes per direction holding every node whose bilinear value in the other grain's level set can
-  get below the narrowphase's screen before the next rebuild (value now < screen + slope bound x
-  skin; nodes off the other grain's grid by their distance to it).
+  grains whose bounding circles come closer than a skin; the list is reused until some grain moved
+  half the skin. A grain's partners are listed in ascending order, so forces are summed in the
+  same order however the list was built: results do not depend on when it is rebuilt.
+  ``pair_nodes`` ("node_lists" scenes: all by default) gives each listed pair its candidate nodes:
+  up to `NODE_RANGES` ranges of consecutive nodes per direction holding every node whose bilinear
+  value in the other grain's level set can get below the narrowphase's screen while neither grain
+  has moved (|dx| + |dtheta| r_bound, both together) more than the skin (value now < screen +
+  slope bound x skin; nodes off the other grain's grid by their distance to it); ``pair_forces``
+  checks that bound per pair and scans every chunk where it fails (a fast-spinning grain).
 - ``pair_forces``: one thread per candidate pair. Nodes of grain a are tested against the level
   set of grain b (bilinear interpolation) and the other way round: the pair's candidate-node
-  ranges, or without node lists every node *chunk* (runs of ~sqrt(N) consecutive boundary nodes
+  ranges, or without them every node *chunk* (runs of ~sqrt(N) consecutive boundary nodes
   with a bounding circle) that meets b's bounding circle; single nodes outside that circle are
   skipped, so only nodes near the other grain are ever sampled. Either way the same nodes reach
   the exact distance in the same (ascending) order, so the lists change no bit of a result
@@ -36,7 +37,7 @@ per-grain type and a scene without sleep compiles no sleep code. Each kernel doe
   cached force instead), caches it otherwise, and sets ``wake`` of a sleeper touched by a grain
   faster than ``sleep_speed``; ``wall_forces`` likewise skips a sleeping grain's walls.
 - ``monitor``: reductions the host reads every few steps (max speed, grains faster than the rest
-  speed, boundary displacement since the last neighbour-list build, energies, deepest overlap, NaNs,
+  speed, displacement since the last neighbour-list build, energies, deepest overlap, NaNs,
   bounding box); ``closing_speed`` adds how fast the listed pairs that can touch soon approach
   (the walls' share comes from ``monitor``).
 
@@ -370,11 +371,9 @@ def _base(dtype: str) -> SimpleNamespace:
         gr: Grains,
         gravity: V2,
         pos: wp.array(dtype=P2),
-        ang: wp.array(dtype=wp.float64),
         vel: wp.array(dtype=V2),
         omg: wp.array(dtype=F),
         x_ref: wp.array(dtype=P2),
-        a_ref: wp.array(dtype=wp.float64),
         overlap: wp.array(dtype=F),
         overlap_seen: wp.array(dtype=F),
         rest_speed: F,
@@ -397,10 +396,7 @@ def _base(dtype: str) -> SimpleNamespace:
         wp.atomic_max(stats, STAT_VMAX, speed)
         if speed > wp.float64(rest_speed):
             wp.atomic_add(stats, STAT_NFAST, wp.float64(1.0))
-        # how far any boundary point moved since the list was built (at most |dx| + |dtheta| r):
-        # the neighbour list needs the translation, the candidate-node lists the rotation too
-        disp = wp.length(x - x_ref[i]) + wp.abs(ang[i] - a_ref[i]) * wp.float64(gr.radius[i])
-        wp.atomic_max(stats, STAT_DISP, disp)
+        wp.atomic_max(stats, STAT_DISP, wp.float64(wp.length(x - x_ref[i])))
         ke = HALF * (gr.mass[i] * wp.dot(v, v) + gr.inertia[i] * w * w)
         wp.atomic_add(stats, STAT_KE, wp.float64(ke))
         gx = wp.float64(gravity[0]) * x[0] + wp.float64(gravity[1]) * x[1]
@@ -1210,6 +1206,10 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool, sleeping: bool 
         c_valid: wp.array(dtype=wp.int32),
         cn_count: wp.array2d(dtype=wp.int32),
         cn_range: wp.array3d(dtype=wp.int32),
+        cn_skin: wp.array(dtype=F),
+        ang: wp.array(dtype=wp.float64),
+        x_ref: wp.array(dtype=P2),
+        a_ref: wp.array(dtype=wp.float64),
     ):
         p = wp.tid()
         if p >= pair_count[0]:
@@ -1254,6 +1254,16 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool, sleeping: bool 
         si = csi[1]
         cj = csj[0]
         sj = csj[1]
+        use_list = False
+        if wp.static(NODE_LISTS):
+            # The candidate nodes hold while no node of either grain can have moved more than the
+            # list's skin in the other's frame since they were listed: |dx_i| + |dx_j| + |dtheta_i|
+            # r_i + |dtheta_j| r_j (see `pair_nodes`). Checked here, per pair and exactly (not
+            # predicted): past it, the pair scans every node chunk until the next rebuild.
+            moved = (wp.length(pos[i] - x_ref[i]) + wp.length(pos[j] - x_ref[j])
+                     + wp.abs(ang[i] - a_ref[i]) * wp.float64(gr.radius[i])
+                     + wp.abs(ang[j] - a_ref[j]) * wp.float64(gr.radius[j]))
+            use_list = moved <= wp.float64(cn_skin[0])
         tests = int(0)  # noqa: UP018 - a Warp dynamic variable, not a constant
         samples = int(0)  # noqa: UP018 - a Warp dynamic variable, not a constant
         n0 = int(0)  # noqa: UP018 - a Warp dynamic variable, not a constant
@@ -1310,12 +1320,12 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool, sleeping: bool 
             # segments of consecutive nodes, in ascending order: the pair's candidate-node ranges
             # (every node that can reach the screen before the list is rebuilt), else the chunks
             n_seg = geo.t_chunk_count[ta]
-            if wp.static(NODE_LISTS):
+            if use_list:
                 n_seg = cn_count[p, dirn]
             for sg in range(n_seg):
                 k_begin = int(0)  # noqa: UP018 - a Warp dynamic variable, not a constant
                 k_end = int(0)  # noqa: UP018 - a Warp dynamic variable, not a constant
-                if wp.static(NODE_LISTS):
+                if use_list:
                     k_begin = node0 + cn_range[p, dirn, 2 * sg]
                     k_end = node0 + cn_range[p, dirn, 2 * sg + 1]
                 else:
@@ -1703,11 +1713,13 @@ def get_kernels(dtype: str, frictional: bool, single_type: bool, sleeping: bool 
         [begin, end) of local node indices, ascending, holding every node that `pair_forces` could
         pass to the exact distance before the list is rebuilt.
 
-        Why that suffices: until the rebuild no grain's boundary moves more than half the skin
-        (`Solver.run`: |dx| + |dtheta| r_bound <= skin / 2, monitored as STAT_DISP), so a node of a
-        moves by at most ``skin`` in b's frame (|dx_a| + |dtheta_a| r_a + |dx_b| + |dtheta_b| |q|,
-        |q| < r_b where it is sampled). Where the bilinear level set is positive its slope is at
-        most t_ls_lip (from the grid's differences), so a node whose value now is at least
+        Why that suffices: `pair_forces` uses the lists only while a node of a can have moved by
+        at most ``skin`` in b's frame since they were built (|dx_a| + |dtheta_a| r_a + |dx_b| +
+        |dtheta_b| |q|, |q| < r_b where it is sampled: checked per pair from the poses at the build,
+        `ContactState.x_ref` and ``a_ref``; the neighbour list's own skin rule keeps every grain
+        within half the skin, so the lists go unused only where grains spin fast). Where the
+        bilinear level set is positive its slope is at most t_ls_lip (from the grid's
+        differences), so a node whose value now is at least
         screen + t_ls_lip * skin cannot get below the screen (band + ls_err) unseen; a node
         outside b's grid is at least t_ls_floor + t_ls_lip * (its distance to the grid) away; and
         one farther than r_b + skin from b's centre never enters b's bounding circle. The

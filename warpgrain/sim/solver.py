@@ -17,11 +17,10 @@ per-step work. After each chunk the host reads ~10 numbers (the monitor) and dec
   ``rest_speed``, and the rms speed too, at every check for at least ``rest_time``; the clock is
   kept on the state, so a run continued by another call goes on counting);
 - neighbour-list rebuild: pairs are listed when their bounding circles come within a skin; the
-  list is rebuilt before any grain's boundary can have moved half the skin (|dx| + |dtheta| r_bound:
-  the rotation too, which the pairs' candidate-node lists need, `kernels.pair_nodes`), predicted as
-  displacement so far + 2 v_max K dt + g (K dt)^2 for the next K steps (v_max: the fastest
-  boundary point, |v| + |omega| r_bound; speed may double in a collision; twice a free fall from
-  rest). The skin is ``SolverSettings.skin`` bounding radii while grains are slow; a list
+  list is rebuilt before any grain can have moved half the skin, predicted as displacement so far
+  + 2 v_max K dt + g (K dt)^2 for the next K steps (speed may double in a collision; twice a free
+  fall from rest); each pair's candidate-node lists (`kernels.pair_nodes`) are rebuilt with it.
+  The skin is ``SolverSettings.skin`` bounding radii while grains are slow; a list
   rebuilt while grains fall fast gets a skin that lasts `SKIN_STEPS` steps of the fastest grain
   (up to `MAX_SKIN` radii), so a pour rebuilds every ~5-20 steps instead of every 1-2, and a list
   built that wide is rebuilt at the base skin once the grains have slowed down;
@@ -141,10 +140,9 @@ def plan_chunk(
     ``phase_level``: the finest level whose step the run's time is on (0 on a whole step of ``dt``
     s). ``v_max`` (m/s): the fastest boundary point anywhere. ``v_close[k]``: the fastest approach
     of two boundary points that can meet within 2^k steps of dt (listed pairs and walls,
-    `kernels.closing_speed`; non-decreasing in k). ``disp`` (m): the largest displacement of a
-    boundary point (|dx| + |dtheta| r_bound) since the list was built with ``skin`` (m). Limits on
-    the chunk: ``steps_left`` steps, ``ticks_left`` and ``ticks_to_callback`` ticks of
-    dt / 2^MAX_SUBSTEP_LEVEL (None: no limit).
+    `kernels.closing_speed`; non-decreasing in k). ``disp`` (m): the largest displacement since
+    the list was built with ``skin`` (m). Limits on the chunk: ``steps_left`` steps,
+    ``ticks_left`` and ``ticks_to_callback`` ticks of dt / 2^MAX_SUBSTEP_LEVEL (None: no limit).
 
     - Speed limit: the longest chunk at the coarsest level m >= ``phase_level`` in which no point
       approaching something it can touch within the chunk moves more than ``max_node_move`` per
@@ -452,6 +450,10 @@ class Solver:
                 cs.c_valid[b],
                 cs.cn_count[b],
                 cs.cn_range[b],
+                cs.cn_skin[b],
+                s_in.angles,
+                cs.x_ref,
+                cs.a_ref,
             ],
             device=m.device,
         )
@@ -536,11 +538,9 @@ class Solver:
                 m.grains,
                 m.gravity,
                 s.positions,
-                s.angles,
                 s.velocities,
                 s.omegas,
                 s.contacts.x_ref,
-                s.contacts.a_ref,
                 self._overlap,
                 self._overlap_seen,
                 m.k.F(self.settings.rest_speed),
@@ -652,6 +652,7 @@ class Solver:
             device=dev,
         )
         if k.node_lists:
+            cs.cn_skin[nb].fill_(skin)
             wp.launch(
                 k.pair_nodes,
                 dim=cs.pair_i[nb].shape[0],

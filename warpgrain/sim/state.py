@@ -33,14 +33,16 @@ class ContactState:
     - candidate-node lists ("node_lists" scenes only, else length 0; `kernels.pair_nodes`, rebuilt
       with the list): ``cn_count[b]`` (P, 2) int32, ranges in use per direction (0: nodes of
       pair_i in pair_j's level set, 1: the other way round); ``cn_range[b]`` (P, 2, 2 R) int32,
-      [begin, end) local node indices of each range, ascending (R = `kernels.NODE_RANGES`).
+      [begin, end) local node indices of each range, ascending (R = `kernels.NODE_RANGES`);
+      ``cn_skin[b]`` (1,) float, m: how far the two grains of a pair may have moved together
+      (|dx| + |dtheta| r_bound each, since the build) for the lists to hold (the list's skin).
 
     Not double-buffered (indexed by grain and wall, never remapped):
     ``w_flags`` (n * W,) int32, ``w_xi`` (n * W, H) m, ``w_pt`` (n * W, H) vec2 m (body frame);
     sleeping scenes only: ``wc_force`` (n,) vec2 N/m, ``wc_torque`` (n,) N m/m, ``wc_valid`` (n,)
     int32, the walls' force on a sleeping grain.
-    ``x_ref``: (n,) vec2d m, and ``a_ref``: (n,) float64 rad, positions and angles at the last
-    build (for the skin rule: no boundary point may move more than half the skin before a rebuild).
+    ``x_ref``: (n,) vec2d m, positions at the last build (for the skin rule), and ``a_ref``: (n,)
+    float64 rad, angles then (for the candidate-node lists' check).
 
     H = ``history_width``: NS slots for frictional scenes, 0 for frictionless ones (which carry no
     tangential history).
@@ -82,7 +84,7 @@ class ContactState:
         self.a_ref = wp.zeros(n, dtype=wp.float64, device=dev)
 
     PAIR_ARRAYS = ("pair_i", "pair_j", "h_flags", "h_xi", "h_pt", "c_force", "c_torque", "c_valid",
-                   "cn_count", "cn_range")
+                   "cn_count", "cn_range", "cn_skin")
     """The per-pair arrays of a buffer (capacity P each)."""
 
     def resize(self, b: int, capacity: int) -> None:
@@ -104,6 +106,7 @@ class ContactState:
         nl = cap if m.k.node_lists else 0
         self.cn_count[b] = wp.zeros((nl, 2), dtype=wp.int32, device=dev)
         self.cn_range[b] = wp.zeros((nl, 2, 2 * kn.NODE_RANGES), dtype=wp.int32, device=dev)
+        self.cn_skin[b] = wp.zeros(1, dtype=F, device=dev)
         self.capacity = max(a.shape[0] for a in self.pair_i if a is not None)
 
     @staticmethod
