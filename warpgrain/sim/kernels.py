@@ -22,8 +22,9 @@ per-grain type and a scene without sleep compiles no sleep code. Each kernel doe
   with a bounding circle) that meets b's bounding circle; single nodes outside that circle are
   skipped, so only nodes near the other grain are ever sampled. Either way the same nodes reach
   the exact distance in the same (ascending) order, so the lists change no bit of a result
-  (tests/test_sim_skip.py); they only skip nodes that cannot matter (settled 250-grain piles: 15-20 %
-  less time in the narrowphase for elongated and non-convex grains, 10 % for disks).
+  (tests/test_sim_skip.py); they only skip nodes that cannot matter (settled piles, CPU:
+  ``pair_forces`` 5-10 % faster for disks, 10-25 % for the elongated and non-convex library grains;
+  a rebuild costs 2-4 ms more at 900 grains for ``pair_nodes``; benchmarks/results/profile_step_*).
   Each patch's refinement stencil (its nearest node and two on either side) reads the exact
   distances the scan already computed from a small per-patch cache keyed by node index (same
   bits; the "stencil_cache" specialisation) and evaluates only the nodes the scan screened out.
