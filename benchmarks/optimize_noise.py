@@ -10,6 +10,7 @@ the main job's defaults (grains, budget, re-measurements) can be chosen from num
     python benchmarks/optimize_noise.py run --n 150,300,450 --seeds 8,6,5 --workers 2
     python benchmarks/optimize_noise.py summary
     python benchmarks/optimize_noise.py default-run --out /tmp/main_job
+    python benchmarks/optimize_noise.py project --out /tmp/main_job
     python benchmarks/optimize_noise.py compare --name real RUN_DIR_1 RUN_DIR_2 ...
 
 ``run`` appends one JSON line per pour to ``RESULTS/pours.jsonl`` and skips pours already there
@@ -18,7 +19,9 @@ command, commit, the table); ``default-run`` times the default ``python -m optim
 ``--out`` (not data/), sampling the load average every 10 s, and writes
 ``RESULTS/default_run.json`` (wall, CPU, load, the answer it gave); ``compare`` checks that
 search runs of one command (one worker against two, again) made the same proposals, values and
-best, and adds the verdict under ``--name`` to ``RESULTS/determinism.json``.
+best, and adds the verdict under ``--name`` to ``RESULTS/determinism.json``; ``project`` adds to
+``default_run.json`` the wall time the run would take on an idle 2-core box, from its own pours'
+CPU seconds (`cmd_project`).
 """
 
 from __future__ import annotations
@@ -300,6 +303,51 @@ def cmd_compare(args: argparse.Namespace) -> None:
         print(r["dir"], r["same_proposals_and_values_as_first"], r["same_best_and_remeasurement_as_first"])
 
 
+def cmd_project(args: argparse.Namespace) -> None:
+    """Add to RESULTS/default_run.json what the run would take on an idle 2-core box, from its own
+    per-pour CPU seconds: the driver's CPU (start-up, GP fits; serial with the pours), each
+    synchronous search batch as long as its slowest pour, and the re-measurement pours scheduled
+    longest-first on the workers. ``--budget``: the same for the run's first BUDGET search pours."""
+    from optimize.store import open_store
+
+    path = os.path.join(args.results, "default_run.json")
+    with open(path) as f:
+        run = json.load(f)
+    with open(os.path.join(args.out, "result.json")) as f:
+        res = json.load(f)
+    cpu: dict[tuple[Any, ...], float] = {}
+    with open_store(os.path.join(args.out, "store.sqlite"), readonly=True) as st:
+        for key, rec in st.rows():
+            cpu[(tuple(rec["z"]), key.seed)] = float(rec.get("eval_cpu_s") or 0.0)
+    workers, batch = 2, int(res["batch"])
+    hist = res["history"]
+    every = [cpu[(tuple(e["z"]), e["seed"])] for e in hist]
+    search = every[: args.budget]
+    batches = [max(search[i : i + batch]) for i in range(0, len(search), batch)]
+    rm = [cpu[(tuple(r["z"]), s)] for r in res.get("remeasured") or [] for s in r["seeds"]]
+    rm.sort(reverse=True)
+    loads = [0.0] * workers
+    for c in rm:
+        loads[loads.index(min(loads))] += c
+    pours = sum(search) + sum(rm)
+    driver = max(0.0, float(run["cpu_s_children"]) - sum(every) - sum(rm))
+    name = "projection_idle_2_cores" + (f"_budget_{args.budget}" if args.budget else "")
+    run[name] = {
+        "what": " ".join((cmd_project.__doc__ or "").split()),
+        "pour_cpu_s_search": search,
+        "pour_cpu_s_remeasure": rm,
+        "pour_cpu_s_mean": pours / max(1, len(search) + len(rm)),
+        "driver_cpu_s": driver,
+        "search_batches_s": sum(batches),
+        "remeasure_makespan_s": max(loads) if rm else 0.0,
+        "wall_s": driver + sum(batches) + (max(loads) if rm else 0.0),
+    }
+    with open(path, "w") as f:
+        json.dump(run, f, indent=1)
+        f.write("\n")
+    print(json.dumps(run[name], indent=1))
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -320,6 +368,11 @@ def main() -> None:
     d.add_argument("--out", required=True, help="the run's folder (not data/)")
     d.add_argument("--results", default=DEFAULT_RESULTS)
     d.add_argument("--load-note", default="")
+    j = sub.add_parser("project")
+    j.add_argument("--out", required=True, help="the default run's folder")
+    j.add_argument("--results", default=DEFAULT_RESULTS)
+    j.add_argument("--budget", type=int, default=None,
+                   help="project a shorter search: its first BUDGET pours, the same re-measurement")
     c = sub.add_parser("compare")
     c.add_argument("runs", nargs="+", help="run folders of one command (result.json in each)")
     c.add_argument("--name", required=True)
@@ -329,7 +382,7 @@ def main() -> None:
     c.add_argument("--results", default=DEFAULT_RESULTS)
     args = p.parse_args()
     commands = {"run": cmd_run, "summary": cmd_summary, "default-run": cmd_default_run,
-                "compare": cmd_compare}
+                "compare": cmd_compare, "project": cmd_project}
     commands[args.cmd](args)
 
 

@@ -28,25 +28,28 @@ from warpgrain.errors import UserError
 # 7.4e-4 and 1.2e-3. 300 grains buy an error bar 7.6 times cheaper than 150, and a search whose
 # pours are 3 times less noisy than the differences between shapes it looks for (0.01-0.05).
 #
-# Wall time on 2 workers, an idle 2-core box: start-up ~20 s; 14 search pours in 7 synchronous
-# batches of 2, each as long as its slower pour (~51 s for pours of 47 +- 7 CPU s): ~360 s; 4 GP
-# fits and acquisitions: ~15 s; 6 re-measurement pours 2 at a time: ~145 s. Total ~540 s, under
-# the 10 minutes the main job may take; a pour that never comes to rest costs at most
-# DEFAULT_T_MAX / 15 s ~ 1.7 times a typical one.
+# Wall time on 2 workers, an idle 2-core box: the default run, measured once
+# (benchmarks/results/optimize_noise/default_run.json: 14 search pours then, 53 CPU s a pour on
+# average, 40-79), projects from its own pours' CPU seconds to 583 s: 14 s of start-up and GP fits,
+# 392 s for 7 synchronous batches of 2 (each as long as its slower pour), 177 s for the 6
+# re-measurement pours 2 at a time. 3 % under the 10 minutes is too little for a shape that pours
+# slower, so the budget is 12: the same run's first 12 pours project to 534 s. A pour that never
+# comes to rest costs at most DEFAULT_T_MAX / 15 s ~ 1.7 times a typical one.
 #
-# The error bar: 6 fresh-seed pours of std ~0.004 give a standard error of 0.0016 and a 95 %
-# half-width of t(0.975, 5) x 0.0016 = 2.57 x 0.0016 ~ 0.004 in phi. Re-measuring the runner-up
-# as well (--remeasure-points 2) adds ~145 s, which the 10 minutes do not leave.
+# The error bar: 6 fresh-seed pours of std sigma give a 95 % half-width of t(0.975, 5) x sigma /
+# sqrt(6) = 1.05 sigma: 0.004 at the benchmark's shape (sigma 0.0040), 0.0071 in the default run
+# (sigma 0.0068 at its best point; 0.0089 pooled over its repeated points). Re-measuring the
+# runner-up as well (--remeasure-points 2) adds ~180 s, which the 10 minutes do not leave.
 DEFAULT_N = 300
 """Grains per pluviation of the default run (the paper: 1800): the n with the smallest
 std^2 x CPU s of the measured ones (see the arithmetic above)."""
 DEFAULT_PRESET = "fast"
 """Simulation preset of the default run: a search compares dozens of pours with each other (the
 commands that measure one packing default to ``paper``, the paper's parameters)."""
-DEFAULT_BUDGET = 14
-"""Evaluations of the default search: 6 Sobol points (5, rounded up to whole batches of 2), then 8
+DEFAULT_BUDGET = 12
+"""Evaluations of the default search: 6 Sobol points (5, rounded up to whole batches of 2), then 6
 from the GP, its incumbent repeats among them; what the 10 minutes leave beside the
-re-measurement."""
+re-measurement (the arithmetic above)."""
 DEFAULT_T_MAX = 25.0
 """Simulated seconds at most per pour of the default run: 300-grain pours come to rest after
 14-18 s (benchmarks/results/optimize_noise/summary.json); the cap bounds the cost of a pour whose
@@ -58,24 +61,23 @@ DEFAULT_INCUMBENT_POURS = 2
 """Pours of each new incumbent during the search: one repeat with a fresh seed, so a lucky pour
 that took the lead is checked at once and the GP sees the noise."""
 DEFAULT_REMEASURE = 6
-"""Fresh-seed pours of the best point after the search: a 95 % half-width of about 0.004 in phi
-at 300 grains (the arithmetic above)."""
+"""Fresh-seed pours of the best point after the search: a 95 % half-width of 1.05 times a pour's
+std, 0.004-0.007 in phi at 300 grains (the arithmetic above)."""
 DEFAULT_REMEASURE_POINTS = 1
-"""Points re-measured after the search: the best by posterior mean (2 adds the runner-up, ~145 s)."""
+"""Points re-measured after the search: the best by posterior mean (2 adds the runner-up, ~180 s)."""
 
 
 RUN_TIME = (
-    "Run time on this 2-core CPU box: the defaults (14 pours of 300 grains, then 6 re-measurement "
-    "pours of the best, 2 workers) about 9 min on an idle box; --mode grid (121 such pours) about "
-    "50 min; --stand-in --budget 15 under a minute; --preset paper is cluster work (a 900-grain "
-    "paper pour alone costs 7-26 CPU-min)."
+    "Run time on this 2-core CPU box: the defaults (12 pours of 300 grains, then 6 re-measurement "
+    "pours of the best, 2 workers) about 9 min when the box is idle (a 14-pour run took 32 min "
+    "beside other jobs at load 9); --mode grid (121 such pours) about 55 min; --stand-in --budget 15 under a "
+    "minute; --preset paper is cluster work (a 900-grain paper pour alone costs 7-26 CPU-min)."
 )
-"""What a run costs, printed under --help. Sources: benchmarks/results/optimize_noise/summary.json
-(47 CPU s per 300-grain pour; the defaults' arithmetic above this; the default run's measured wall
-time on the shared box is in benchmarks/results/optimize_noise/default_run.json), the grid as 121
-such pours on 2 cores; a paper pour of 900 grains costs 7-26 CPU-min
-(benchmarks/results/speed_vs_error/summary.md); the stand-in: `python -m optimize --stand-in
---budget 15` timed 2026-12-18 at 96414bf."""
+"""What a run costs, printed under --help. Sources: benchmarks/results/optimize_noise/default_run.json
+(the default run: 1920 s wall at load average 8.7, projected to 534 s at budget 12 on an idle box;
+53 CPU s a 300-grain pour), the grid as 121 such pours on 2 cores; a paper pour of 900 grains costs
+7-26 CPU-min (benchmarks/results/speed_vs_error/summary.md); the stand-in: `python -m optimize
+--stand-in --budget 15` timed 2026-12-18 at 96414bf."""
 
 
 def _presets() -> tuple[str, ...]:
